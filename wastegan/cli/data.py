@@ -1,0 +1,73 @@
+"""``wastegan data`` commands: render, check, stats."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from wastegan.cli.common import fail, user_errors, wrote
+from wastegan.data.layout import DatasetError
+
+app = typer.Typer(no_args_is_help=True)
+
+
+@app.command()
+@user_errors
+def render(
+    domain: str = typer.Option("plant", help="Domain preset: plant (ZeroWaste-like belt) or lab (robot cell)."),
+    split: str = typer.Option("train", help="Split folder to write: train, val or test."),
+    n: int = typer.Option(10, "--n", min=1, help="Number of frames."),
+    seed: int = typer.Option(0, help="Base seed; frame i uses a seed derived from (seed, split, i)."),
+    out: Path = typer.Option(..., help="Dataset root to write (resumes: complete frames are skipped)."),
+    width: int = typer.Option(640, help="Image width in pixels."),
+    height: int = typer.Option(480, help="Image height in pixels."),
+) -> None:
+    """Render labeled RGB-D frames of the simulated waste world with Drake."""
+    from drake_systems.dataset import render_dataset
+
+    summary = render_dataset(domain=domain, split=split, n=n, seed=seed, out=out, width=width, height=height)
+    wrote(f"{summary['rendered']} new frames ({summary['skipped']} already complete) to split {split!r}",
+          out / split)
+
+
+@app.command()
+def check(root: Path = typer.Argument(..., help="Dataset root.")) -> None:
+    """Validate a dataset; exits non-zero naming the offending file."""
+    from wastegan.data.check import check_dataset
+
+    try:
+        report = check_dataset(root)
+    except (DatasetError, ValueError) as err:
+        fail(str(err))
+    print(report.summary())
+
+
+@app.command()
+@user_errors
+def stats(
+    root: Path = typer.Argument(..., help="Dataset root."),
+    split: list[str] | None = typer.Option(None, help="Split(s) to count (default: all present)."),
+    plot: Path | None = typer.Option(None, help="Write a log-scale bar plot (PNG) here."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write the frequencies as JSON here."),
+) -> None:
+    """Per-class pixel frequencies (ignore pixels excluded)."""
+    from wastegan.atomic import write_json
+    from wastegan.data.stats import class_frequencies, plot_class_frequencies
+
+    result = class_frequencies(root, tuple(split) if split else None)
+    print(f"{result['frames']} frames in {', '.join(result['splits'])}")
+    print(f"{'class':<15} {'pixels':>12} {'frequency':>10}")
+    for name, freq in result["frequencies"].items():
+        print(f"{name:<15} {result['pixels'][name]:>12d} {freq:>10.5f}")
+    if result["ignore_pixels"]:
+        print(f"{'(ignore 255)':<15} {result['ignore_pixels']:>12d}")
+    if json_out:
+        write_json(json_out, result)
+        wrote("frequencies", json_out)
+    if plot:
+        plot_class_frequencies({root.name or str(root): result}, plot, title=f"class pixel frequency: {root}")
+        wrote("plot", plot)
+    if not json_out and not plot:
+        print(json.dumps(result["frequencies"]))
