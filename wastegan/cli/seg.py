@@ -1,7 +1,123 @@
-"""`wastegan seg` commands."""
+"""``wastegan seg`` commands: train, eval, sweep."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
+from wastegan.cli.common import user_errors, wrote
+
 app = typer.Typer(no_args_is_help=True)
+
+
+def _parse_list(text: str, kind: type, option: str) -> list:
+    try:
+        return [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{option}: expected a comma-separated list of {kind.__name__}, got {text!r}") from None
+
+
+def _parse_pairs(items: list[str], option: str) -> dict[str, str]:
+    pairs = {}
+    for item in items:
+        name, sep, root = item.partition("=")
+        if not sep:  # a bare ROOT is named after its folder
+            name, root = Path(item).name, item
+        if not name or not root:
+            raise ValueError(f"{option} {item!r}: expected NAME=ROOT (or ROOT), e.g. wastegan=out/gan_set")
+        if name in pairs:
+            raise ValueError(f"{option}: name {name!r} given twice")
+        pairs[name] = root
+    return pairs
+
+
+@app.command()
+@user_errors
+def train(
+    real: Path = typer.Option(..., help="Real labeled dataset root (train split; val split used if present)."),
+    synthetic: Path | None = typer.Option(None, help="Synthetic (generated) dataset root."),
+    ratio: float = typer.Option(0.0, help="Synthetic frames per real frame (e.g. 0, 1, 2.5, 5, 10, 25)."),
+    arch: str | None = typer.Option(None, help="Head: Unet or DeepLabV3Plus (default: the preset's)."),
+    encoder: str | None = typer.Option(None, help="Encoder, e.g. resnet50, efficientnet-b0, "
+                                                     "tu-mobilenetv3_large_100, tu-mobilevitv2_100."),
+    out: Path = typer.Option(..., help="Run folder (must be new or empty, unless --resume)."),
+    preset: str = typer.Option("default", help="Preset name (default, tiny) or a YAML file."),
+    epochs: int | None = typer.Option(None, help="Override the preset's epochs."),
+    image_size: int | None = typer.Option(None, help="Override the preset's image_size."),
+    batch_size: int | None = typer.Option(None, help="Override the preset's batch size."),
+    seed: int | None = typer.Option(None, help="Seed (model init, crops, synthetic sample)."),
+    encoder_weights: Path | None = typer.Option(None, help="Local encoder weights file (no download)."),
+    init_from: Path | None = typer.Option(None, help="Start from this segmenter checkpoint (fine-tune)."),
+    resume: bool = typer.Option(False, help="Continue the run in --out from its last checkpoint."),
+    threads: int | None = typer.Option(None, help="torch CPU threads."),
+) -> None:
+    """Train a segmenter on real (+ ratio x synthetic) frames."""
+    import torch
+
+    from wastegan.seg.train import load_preset, train_segmenter
+
+    if threads:
+        torch.set_num_threads(threads)
+    cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, image_size=image_size,
+                      batch_size=batch_size, seed=seed,
+                      encoder_weights=str(encoder_weights) if encoder_weights else None)
+    print(f"model {cfg.arch} / {cfg.encoder} at {cfg.image_size}²; encoder weights: "
+          f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
+    summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume, init_from=init_from)
+    val = summary["best_val_miou"]
+    print(f"best val mIoU: {'n/a (no val split)' if val is None else f'{val:.4f}'} (epoch {summary['best_epoch']})")
+    wrote("checkpoint", summary["checkpoint"])
+    wrote("summary", out / "summary.json")
+
+
+@app.command("eval")
+@user_errors
+def eval_(
+    checkpoint: Path = typer.Option(..., help="Segmenter checkpoint (best.pt of a run)."),
+    data: Path = typer.Option(..., help="Dataset root."),
+    split: str = typer.Option("test", help="Split to evaluate."),
+    out: Path | None = typer.Option(None, help="Folder for metrics.json and metrics.md "
+                                                   "(default: eval_SPLIT beside the checkpoint)."),
+) -> None:
+    """mIoU, per-class IoU and pixel accuracy of a checkpoint on a split (full frames, native size)."""
+    from wastegan.seg.eval import evaluate, markdown_table
+
+    out = out or checkpoint.parent / f"eval_{split}"
+    result = evaluate(checkpoint, data, split, out)
+    print(markdown_table(result))
+    wrote("metrics", out / "metrics.json")
+    wrote("table", out / "metrics.md")
+
+
+@app.command()
+@user_errors
+def sweep(
+    real: Path = typer.Option(..., help="Real labeled dataset root (train/val/test splits)."),
+    synthetic: list[str] = typer.Option([], help="Synthetic source as NAME=ROOT or ROOT (repeatable)."),
+    ratios: str = typer.Option("0,1,2.5,5,10,25", help="Comma-separated synthetic ratios (0 = real only)."),
+    out: Path = typer.Option(..., help="Sweep folder (re-running resumes; done cells are skipped)."),
+    seeds: str = typer.Option("0", help="Comma-separated seeds, e.g. 0,1,2."),
+    model: list[str] = typer.Option([], help="ARCH:ENCODER (repeatable; default: the preset's model)."),
+    preset: str = typer.Option("default", help="Preset name (default, tiny) or a YAML file."),
+    epochs: int | None = typer.Option(None, help="Override the preset's epochs."),
+    finetune: bool = typer.Option(False, help="Start ratio > 0 cells from the real-only checkpoint."),
+    test: list[str] = typer.Option([], help="Extra test set as NAME=ROOT (its test split; repeatable)."),
+    threads: int | None = typer.Option(None, help="torch CPU threads."),
+) -> None:
+    """The augmentation-ratio study: one model per (model, source, ratio, seed), table and plots."""
+    import torch
+
+    from wastegan.seg.sweep import run_sweep
+    from wastegan.seg.train import load_preset
+
+    if threads:
+        torch.set_num_threads(threads)
+    cfg = load_preset(preset, epochs=epochs)
+    run_sweep(cfg, real, _parse_pairs(synthetic, "--synthetic"), _parse_list(ratios, float, "--ratios"), out,
+              models=model or None, seeds=_parse_list(seeds, int, "--seeds"), finetune=finetune,
+              extra_tests=_parse_pairs(test, "--test"))
+    wrote("results", out / "results.json")
+    wrote("table", out / "results.md")
+    wrote("plot", out / "miou_vs_ratio.png")
+    wrote("class frequencies", out / "class_frequencies.png")

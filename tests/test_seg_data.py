@@ -1,0 +1,117 @@
+"""Ratio sampling, class weights and synthetic-set compatibility (wastegan.seg.data)."""
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from wastegan.data.layout import DatasetError
+from wastegan.seg.data import (
+    build_training_data,
+    check_synthetic_compatible,
+    class_weights,
+    dataset_class_names,
+    sample_synthetic,
+    synthetic_count,
+)
+from wastegan.seg.toy import write_toy_dataset
+
+
+@pytest.mark.parametrize("ratio, expected", [(0, 0), (1, 100), (2.5, 250), (0.015, 2), (0.025, 3), (25, 2500)])
+def test_synthetic_count_is_rounded_ratio_times_real(ratio, expected):
+    assert synthetic_count(100, ratio) == expected
+
+
+def test_sampling_sizes_without_replacement():
+    for ratio in (0, 1, 2.5, 5):
+        idx, repeated = sample_synthetic(n_available=1000, n_real=100, ratio=ratio, seed=3)
+        assert len(idx) == round(ratio * 100) and len(set(idx.tolist())) == len(idx) and not repeated
+        assert idx.dtype == np.int64 and (len(idx) == 0 or (idx.min() >= 0 and idx.max() < 1000))
+
+
+def test_sampling_is_deterministic_by_seed_and_nested_across_ratios():
+    a, _ = sample_synthetic(500, 100, 2.5, seed=7)
+    b, _ = sample_synthetic(500, 100, 2.5, seed=7)
+    c, _ = sample_synthetic(500, 100, 2.5, seed=8)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    small, _ = sample_synthetic(500, 100, 1, seed=7)
+    assert np.array_equal(small, a[:100])  # a smaller ratio's sample is a prefix of a larger one's
+
+
+def test_sampling_with_replacement_only_when_the_synthetic_set_is_smaller():
+    idx, repeated = sample_synthetic(n_available=7, n_real=10, ratio=2.5, seed=0)
+    assert repeated and len(idx) == 25
+    counts = Counter(idx.tolist())
+    assert set(counts) == set(range(7)) and set(counts.values()) <= {3, 4}  # balanced: 25 = 3*7 + 4
+    exact, repeated = sample_synthetic(n_available=25, n_real=10, ratio=2.5, seed=0)
+    assert not repeated and sorted(exact.tolist()) == list(range(25))
+
+
+def test_bad_ratio_and_empty_set():
+    for bad in (-1, math.nan, math.inf):
+        with pytest.raises(ValueError, match="ratio"):
+            sample_synthetic(10, 10, bad, 0)
+    with pytest.raises(ValueError, match="empty"):
+        sample_synthetic(0, 10, 1, 0)
+
+
+def test_class_weight_formulas():
+    f = np.array([0.8, 0.1, 0.05, 0.05, 0.0])
+    np.testing.assert_allclose(class_weights(f, "inverse_log"), 1 / np.log(1.02 + f), rtol=1e-6)
+    med = class_weights(f, "median_frequency")
+    np.testing.assert_allclose(med[:4], np.median(f[:4]) / f[:4], rtol=1e-6)
+    assert med[4] == med[:4].max()  # absent class gets the largest weight
+    assert np.all(class_weights(f, "none") == 1)
+    with pytest.raises(ValueError, match="weighting"):
+        class_weights(f, "bogus")
+
+
+def test_build_training_data_counts_and_weights(tmp_path):
+    real = write_toy_dataset(tmp_path / "real", {"train": 8})
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 12}, seed=1, width=32, height=32, meta={"resolution": 32})
+    data = build_training_data(real, 32, syn, ratio=2.5, seed=0)
+    assert (data.n_real, data.n_synthetic, data.synthetic_unique, data.with_replacement) == (8, 20, 12, True)
+    assert len(data.dataset) == 28
+    item = data.dataset[27]
+    assert item["image"].shape == (3, 32, 32) and item["mask"].shape == (32, 32)
+    assert data.weights.shape == (5,) and data.weights[0] < data.weights[1:].min()  # background most frequent
+    assert data.record()["synthetic_with_replacement"] is True
+    real_only = build_training_data(real, 32)
+    assert len(real_only.dataset) == 8 and real_only.n_synthetic == 0
+
+
+def test_synthetic_set_at_another_resolution_is_refused(tmp_path):
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 2}, width=64, height=64, meta={"resolution": 64})
+    with pytest.raises(DatasetError, match="generated at 64x64.*image_size 32"):
+        check_synthetic_compatible(syn, 32)
+    check_synthetic_compatible(syn, 64)
+    nested = write_toy_dataset(tmp_path / "nested", {"train": 2}, width=48, height=48,
+                               meta={"generator": {"resolution": 48}})
+    with pytest.raises(DatasetError, match="48x48"):
+        check_synthetic_compatible(nested, 32)
+
+
+def test_full_frame_synthetic_set_needs_short_side_at_least_image_size(tmp_path):
+    syn = write_toy_dataset(tmp_path / "frames", {"train": 2}, width=40, height=24)
+    check_synthetic_compatible(syn, 24)
+    with pytest.raises(DatasetError, match="smaller than image_size 32"):
+        check_synthetic_compatible(syn, 32)
+
+
+def test_missing_synthetic_split_and_ratio_without_source(tmp_path):
+    real = write_toy_dataset(tmp_path / "real", {"train": 2})
+    syn = write_toy_dataset(tmp_path / "syn", {"test": 2})
+    with pytest.raises(DatasetError, match="'train' not found"):
+        build_training_data(real, 32, syn, ratio=1)
+    with pytest.raises(ValueError, match="needs a synthetic set"):
+        build_training_data(real, 32, None, ratio=1)
+
+
+def test_declared_classes_are_parsed_and_checked(tmp_path):
+    names = ["background", "rigid_plastic", "cardboard", "metal", "soft_plastic"]
+    root = write_toy_dataset(tmp_path / "a", {"train": 2}, meta={"classes": {n: i for i, n in enumerate(names)}})
+    assert dataset_class_names(root) == names
+    odd = write_toy_dataset(tmp_path / "b", {"train": 2}, meta={"classes": names + ["glass"]})
+    with pytest.raises(DatasetError, match="6 classes"):
+        build_training_data(odd, 32)

@@ -1,0 +1,119 @@
+"""The ratio study end to end on toy data (tiny preset), its resumability, and the seg CLI."""
+
+import json
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from wastegan.cli.main import app
+from wastegan.seg.sweep import aggregate, plan_cells
+from wastegan.seg.toy import write_toy_dataset
+from wastegan.seg.train import load_preset
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    base = tmp_path_factory.mktemp("sweepdata")
+    real = write_toy_dataset(base / "real", {"train": 8, "val": 2, "test": 3})
+    syn = write_toy_dataset(base / "gan", {"train": 12}, seed=9, width=32, height=32, meta={"resolution": 32})
+    return real, syn
+
+
+def test_plan_has_one_real_only_cell_per_model_and_seed():
+    cells = plan_cells([("Unet", "resnet18")], {"a": "A", "b": "B"}, [0, 1, 2.5], [0, 1])
+    assert [(c.source, c.ratio, c.seed) for c in cells] == [
+        ("real", 0.0, 0), ("a", 1.0, 0), ("a", 2.5, 0), ("b", 1.0, 0), ("b", 2.5, 0),
+        ("real", 0.0, 1), ("a", 1.0, 1), ("a", 2.5, 1), ("b", 1.0, 1), ("b", 2.5, 1)]
+
+
+def test_aggregate_mean_std_and_delta():
+    def cell(source, ratio, seed, miou):
+        return {"model": "m", "source": source, "ratio": ratio, "seed": seed,
+                "metrics": {"test": {"miou": miou, "iou": {"background": miou}}}}
+
+    rows = aggregate([cell("real", 0, 0, 0.4), cell("real", 0, 1, 0.6), cell("g", 1, 0, 0.7), cell("g", 1, 1, 0.7)],
+                     "test")
+    real, g = [r for r in rows if r["source"] == "real"][0], [r for r in rows if r["source"] == "g"][0]
+    assert real["miou_mean"] == pytest.approx(0.5) and real["miou_std"] == pytest.approx(0.1414, abs=1e-4)
+    assert g["delta_vs_real_only"] == pytest.approx(0.2) and g["n"] == 2
+
+
+def test_cli_sweep_writes_results_and_resumes(data, tmp_path, monkeypatch):
+    real, syn = data
+    out = tmp_path / "sweep"
+
+    def args(ratios="0,1", epochs="1"):
+        return ["seg", "sweep", "--real", str(real), "--synthetic", f"wastegan={syn}", "--ratios", ratios,
+                "--out", str(out), "--preset", "tiny", "--epochs", epochs]
+
+    result = CliRunner().invoke(app, args())
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert [(c["source"], c["ratio"]) for c in results["cells"]] == [("real", 0.0), ("wastegan", 1.0)]
+    assert results["cells"][1]["n_synthetic"] == 8
+    rows = results["summary"]["test"]
+    assert {r["source"] for r in rows} == {"real", "wastegan"} and all(0 <= r["miou_mean"] <= 1 for r in rows)
+    for name in ("results.md", "miou_vs_ratio.png", "class_frequencies.png", "class_frequencies.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert "| wastegan | 1 |" in (out / "results.md").read_text().replace(" 1.0 ", " 1 ")
+
+    # Re-run with one more ratio: the two done cells are skipped, only the new one trains.
+    import wastegan.seg.sweep as sweep_mod
+
+    trained = []
+    real_train = sweep_mod.train_segmenter
+    monkeypatch.setattr(sweep_mod, "train_segmenter", lambda *a, **k: trained.append(k["ratio"]) or real_train(*a, **k))
+    result = CliRunner().invoke(app, args(ratios="0,1,2"))
+    assert result.exit_code == 0, result.output
+    assert trained == [2.0]
+    assert len(json.loads((out / "results.json").read_text())["cells"]) == 3
+
+    # A changed training config in the same folder is refused.
+    result = CliRunner().invoke(app, args(epochs="2"))
+    assert result.exit_code == 2 and "sweep there used config" in result.output
+
+
+def test_sweep_bad_inputs_fail_before_training(data, tmp_path):
+    real, syn = data
+    other = write_toy_dataset(tmp_path / "gan64", {"train": 2}, width=64, height=64, meta={"resolution": 64})
+    runner = CliRunner()
+    result = runner.invoke(app, ["seg", "sweep", "--real", str(real), "--synthetic", f"g={other}", "--ratios", "0,1",
+                                 "--out", str(tmp_path / "s1"), "--preset", "tiny"])
+    assert result.exit_code == 2 and "generated at 64x64" in result.output
+    no_test = write_toy_dataset(tmp_path / "no_test", {"train": 2})
+    result = runner.invoke(app, ["seg", "sweep", "--real", str(no_test), "--out", str(tmp_path / "s2"),
+                                 "--preset", "tiny"])
+    assert result.exit_code == 2 and "split 'test' not found" in result.output
+    result = runner.invoke(app, ["seg", "sweep", "--real", str(real), "--ratios", "0,x", "--out",
+                                 str(tmp_path / "s3"), "--preset", "tiny"])
+    assert result.exit_code == 2 and "--ratios" in result.output
+    assert not any((tmp_path / s).exists() for s in ("s1", "s2", "s3"))
+
+
+def test_cli_train_then_eval(data, tmp_path):
+    real, syn = data
+    runner = CliRunner()
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["seg", "train", "--real", str(real), "--synthetic", str(syn), "--ratio", "0.5",
+                                 "--out", str(run), "--preset", "tiny", "--epochs", "1", "--seed", "3"])
+    assert result.exit_code == 0, result.output
+    assert "wrote checkpoint" in result.output
+    assert torch.load(run / "best.pt", weights_only=True)["seed"] == 3
+    result = runner.invoke(app, ["seg", "train", "--real", str(real), "--out", str(run), "--preset", "tiny"])
+    assert result.exit_code == 2 and "--resume" in result.output
+    result = runner.invoke(app, ["seg", "eval", "--checkpoint", str(run / "best.pt"), "--data", str(real),
+                                 "--split", "test"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "eval_test" / "metrics.json").read_text())["frames"] == 3
+    result = runner.invoke(app, ["seg", "eval", "--checkpoint", str(tmp_path / "none.pt"), "--data", str(real)])
+    assert result.exit_code == 2 and "checkpoint not found" in result.output
+
+
+def test_default_preset_is_the_robot_model():
+    cfg = load_preset("default")
+    assert (cfg.arch, cfg.encoder, cfg.image_size, cfg.epochs, cfg.batch_size) == (
+        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 128, 20, 16)
+    assert (cfg.lr, cfg.weight_decay) == (2.5e-3, 5e-4)

@@ -1,0 +1,179 @@
+"""Segmenter training: toy train -> eval beats a constant predictor, checkpoints, resume, bad inputs."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from wastegan.data.layout import DatasetError, list_frames, read_mask
+from wastegan.seg import CheckpointError, Segmenter
+from wastegan.seg.eval import evaluate
+from wastegan.seg.metrics import ConfusionMatrix
+from wastegan.seg.toy import write_toy_dataset
+from wastegan.seg.train import BestWeights, RunFolderError, TrainConfig, load_preset, train_segmenter
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy") / "real", {"train": 16, "val": 4, "test": 6})
+
+
+@pytest.fixture(scope="module")
+def trained(toy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "run"
+    summary = train_segmenter(load_preset("tiny", epochs=6), toy, out, progress=False)
+    return out, summary
+
+
+def _best_constant_miou(root, split):
+    best = 0.0
+    for c in range(5):
+        cm = ConfusionMatrix(5)
+        for frame in list_frames(root, split):
+            mask = read_mask(frame.mask)
+            cm.update(np.full_like(mask, c), mask)
+        best = max(best, cm.summary()["miou"])
+    return best
+
+
+def test_tiny_train_then_eval_beats_every_constant_predictor(trained, toy, tmp_path):
+    out, summary = trained
+    result = evaluate(out / "best.pt", toy, "test", out=tmp_path / "eval", progress=False)
+    constant = _best_constant_miou(toy, "test")
+    assert result["miou"] > constant + 0.1, (result["miou"], constant)
+    assert result["frames"] == 6 and set(result["iou"]) == {"background", "rigid_plastic", "cardboard", "metal",
+                                                           "soft_plastic"}
+    saved = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert saved["miou"] == pytest.approx(result["miou"])
+    assert "| **mIoU**" in (tmp_path / "eval" / "metrics.md").read_text()
+
+
+def test_checkpoint_records_model_scale_data_and_val_miou(trained, toy):
+    out, summary = trained
+    ckpt = torch.load(out / "best.pt", weights_only=True)
+    assert (ckpt["arch"], ckpt["encoder"], ckpt["image_size"], ckpt["num_classes"]) == (
+        "Unet", "tu-mobilenetv3_small_050", 32, 5)
+    assert ckpt["classes"][0] == "background" and ckpt["normalization"]["mean"][0] == pytest.approx(0.485)
+    assert ckpt["data"]["real"] == str(toy) and ckpt["data"]["ratio"] == 0.0 and ckpt["seed"] == 0
+    assert ckpt["data"]["n_real"] == 16 and len(ckpt["data"]["class_weights"]) == 5
+    history = json.loads((out / "history.json").read_text())
+    assert len(history) == 6
+    best_val = max(h["val_miou"] for h in history)
+    assert ckpt["val_miou"] == pytest.approx(best_val) == pytest.approx(summary["best_val_miou"])
+    assert ckpt["epoch"] == summary["best_epoch"] == 1 + int(np.argmax([h["val_miou"] for h in history]))
+    seg = Segmenter.load(out / "best.pt")
+    assert seg.meta["val_miou"] == pytest.approx(best_val)
+
+
+def test_best_weights_are_a_copy_not_a_reference():
+    model = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
+    keeper = BestWeights()
+    assert keeper.offer(0.5, model, 1)
+    snapshot = {k: v.clone() for k, v in model.state_dict().items()}
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(1.0)
+        model[1].running_mean.add_(3.0)
+    for k, v in keeper.state.items():
+        assert torch.equal(v, snapshot[k]), k
+    assert not keeper.offer(0.4, model, 2) and keeper.epoch == 1
+    assert keeper.offer(0.6, model, 3) and keeper.epoch == 3
+    assert torch.equal(keeper.state["0.weight"], model[0].weight)
+
+
+def test_resume_after_a_crash_gives_the_same_weights(toy, tmp_path, monkeypatch):
+    import wastegan.seg.train as train_mod
+
+    cfg = load_preset("tiny", epochs=2)
+    train_segmenter(cfg, toy, tmp_path / "straight", progress=False)
+    real_validate, calls = train_mod.validate, []
+
+    def crash_in_epoch_two(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_validate(*args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "validate", crash_in_epoch_two)
+    with pytest.raises(KeyboardInterrupt):
+        train_segmenter(cfg, toy, tmp_path / "crashed", progress=False)
+    monkeypatch.setattr(train_mod, "validate", real_validate)
+    assert torch.load(tmp_path / "crashed" / "last.pt", weights_only=True)["epoch"] == 1
+    train_segmenter(cfg, toy, tmp_path / "crashed", resume=True, progress=False)
+    a = torch.load(tmp_path / "straight" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "crashed" / "last.pt", weights_only=True)["model"]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_existing_run_folder_is_refused_and_left_intact(trained, toy, tmp_path):
+    out, _ = trained
+    before = (out / "best.pt").read_bytes()
+    with pytest.raises(RunFolderError, match="--resume"):
+        train_segmenter(load_preset("tiny", epochs=6), toy, out, progress=False)
+    with pytest.raises(RunFolderError, match="different settings.*epochs"):
+        train_segmenter(load_preset("tiny", epochs=7), toy, out, resume=True, progress=False)
+    assert (out / "best.pt").read_bytes() == before
+    stranger = tmp_path / "stranger"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("mine")
+    with pytest.raises(RunFolderError, match="not an empty run folder"):
+        train_segmenter(load_preset("tiny"), toy, stranger, progress=False)
+    # A finished run resumes to its summary without training again.
+    summary = train_segmenter(load_preset("tiny", epochs=6), toy, out, resume=True, progress=False)
+    assert (out / "best.pt").read_bytes() == before and summary["epochs"] == 6
+
+
+def test_class_count_mismatch_between_checkpoint_and_data(trained, tmp_path):
+    out, _ = trained
+    six = write_toy_dataset(tmp_path / "six", {"test": 2}, meta={"classes": ["a", "b", "c", "d", "e", "f"]})
+    with pytest.raises(DatasetError, match="6 classes.*checkpoint has 5"):
+        evaluate(out / "best.pt", six, "test", out=tmp_path / "eval", progress=False)
+    assert not (tmp_path / "eval").exists()
+
+
+def test_missing_split_and_corrupt_checkpoint_in_eval(trained, toy, tmp_path):
+    out, _ = trained
+    no_test = write_toy_dataset(tmp_path / "no_test", {"train": 2})
+    with pytest.raises(DatasetError, match="split 'test' not found"):
+        evaluate(out / "best.pt", no_test, "test", progress=False)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes((out / "best.pt").read_bytes()[:-500])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        evaluate(corrupt, toy, "test", progress=False)
+
+
+def test_bad_training_inputs_write_nothing(toy, tmp_path):
+    syn = write_toy_dataset(tmp_path / "syn64", {"train": 4}, width=64, height=64, meta={"resolution": 64})
+    with pytest.raises(DatasetError, match="generated at 64x64"):
+        train_segmenter(load_preset("tiny"), toy, tmp_path / "run_a", synthetic=syn, ratio=1, progress=False)
+    with pytest.raises(DatasetError, match="'train' not found"):
+        train_segmenter(load_preset("tiny"), tmp_path / "nowhere", tmp_path / "run_b", progress=False)
+    with pytest.raises(ValueError, match="needs a synthetic set"):
+        train_segmenter(load_preset("tiny"), toy, tmp_path / "run_c", ratio=2, progress=False)
+    with pytest.raises(ValueError, match="unknown encoder"):
+        load_preset("tiny", encoder="resnet51")
+    with pytest.raises(ValueError, match="unknown preset"):
+        load_preset("huge")
+    assert not any((tmp_path / name).exists() for name in ("run_a", "run_b", "run_c"))
+
+
+def test_finetune_init_must_match(trained, toy, tmp_path):
+    out, _ = trained
+    cfg = TrainConfig(arch="DeepLabV3Plus", encoder="tu-mobilenetv3_small_050", image_size=32, epochs=1,
+                      batch_size=8)
+    with pytest.raises(CheckpointError, match="cannot fine-tune.*arch"):
+        train_segmenter(cfg, toy, tmp_path / "ft", init_from=out / "best.pt", progress=False)
+
+
+def test_training_with_synthetic_records_the_sample(toy, tmp_path):
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 10}, seed=5, width=32, height=32, meta={"resolution": 32})
+    summary = train_segmenter(load_preset("tiny", epochs=1), toy, tmp_path / "mix", synthetic=syn, ratio=2.5,
+                              progress=False)
+    data = torch.load(tmp_path / "mix" / "best.pt", weights_only=True)["data"]
+    assert data["synthetic"] == str(syn) and data["ratio"] == 2.5 and data["n_synthetic"] == 40
+    assert data["synthetic_with_replacement"] is True and data["synthetic_unique"] == 10
+    assert summary["data"]["n_synthetic"] == 40

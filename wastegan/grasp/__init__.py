@@ -1,0 +1,28 @@
+"""Suction grasp-point selection from segmentation masks (the paper's erosion algorithm), with 3-D poses.
+
+    from wastegan.grasp import GraspParams, select_grasps
+    result = select_grasps(labels, logits, depth, camera, GraspParams(top_k=3))
+    result.grasps[0].point_W, result.reason
+    picture = draw_overlay(rgb, labels, result)
+"""
+
+from wastegan.grasp.overlay import draw_overlay
+from wastegan.grasp.params import GraspParams
+from wastegan.grasp.select import (
+    BELOW_THRESHOLD,
+    INVALID_INPUT,
+    NO_CONTAMINANT,
+    NO_VALID_DEPTH,
+    REASONS,
+    TOO_SMALL,
+    Candidate,
+    ErodedRegion,
+    GraspResult,
+    SuctionGrasp,
+    select_grasps,
+)
+
+__all__ = [
+    "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_VALID_DEPTH", "REASONS", "TOO_SMALL",
+    "Candidate", "ErodedRegion", "GraspParams", "GraspResult", "SuctionGrasp", "draw_overlay", "select_grasps",
+]

@@ -1,0 +1,131 @@
+"""Grasp-selection parameters: the knobs of the erosion algorithm that ``wastegan sim tune`` searches.
+
+A typed dataclass with YAML load/save (``wastegan.config``); every field is validated on construction
+and an invalid value raises ValueError naming the field, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from numbers import Integral, Real
+from typing import Any
+
+from wastegan.classes import CONTAMINANTS, NUM_CLASSES
+from wastegan.config import load_yaml, save_yaml, to_dict
+
+SCORE_TYPES = ("softmax", "logit")
+METHODS = ("fast", "reference")
+THINNING_KERNELS = ("square", "cross")
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspParams:
+    """Parameters of suction grasp-point selection.
+
+    cup_radius_m       suction-cup radius; the class mask is eroded by a disk of this radius in pixels,
+                       r_px = f * cup_radius_m / z, with z the median valid depth over the object.
+    score_type         "softmax" (probability of the object's class at the point) or "logit" (raw logit).
+    threshold          points scoring below this are dropped (a probability for softmax, a logit otherwise).
+    min_area_px        connected components with fewer pixels are ignored (segmentation specks).
+    top_k              how many grasps to return, best first (one per call for a single pick).
+    classes            class ids that are picked (the contaminants by default).
+    normal_window      side in pixels of the square depth window used for the surface-normal plane fit.
+    method             "fast" (distance transforms on component boxes) or "reference" (iterated erosion).
+    thinning_kernel    structuring element of the iterated erosion that reduces a cluster to a point:
+                       "square" (3x3, chessboard distance) or "cross" (3x3 plus, city-block distance).
+    nominal_depth_m    object depth assumed for sizing the cup when no depth image is given.
+    fallback_radius_px cup radius in pixels used when there is no camera model at all.
+    approach_offset_m  pre-grasp stand-off along the surface normal (used by the planner).
+    descend_offset_m   how far the planner pushes past the surface point along the approach direction.
+    """
+
+    cup_radius_m: float = 0.015
+    score_type: str = "softmax"
+    threshold: float = 0.5
+    min_area_px: int = 50
+    top_k: int = 1
+    classes: tuple[int, ...] = CONTAMINANTS
+    normal_window: int = 15
+    method: str = "fast"
+    thinning_kernel: str = "square"
+    nominal_depth_m: float = 1.0
+    fallback_radius_px: float = 8.0
+    approach_offset_m: float = 0.08
+    descend_offset_m: float = 0.012
+
+    def __post_init__(self) -> None:
+        # Normalise YAML/CLI spellings (lists, ints for floats) before checking.
+        if isinstance(self.classes, (list, tuple)):
+            object.__setattr__(self, "classes", tuple(self.classes))
+        _positive(self, "cup_radius_m")
+        _choice(self, "score_type", SCORE_TYPES)
+        _finite(self, "threshold")
+        if self.score_type == "softmax" and not 0.0 <= float(self.threshold) <= 1.0:
+            _bad(self, "threshold", "a probability in [0, 1] for score_type 'softmax'")
+        _integer(self, "min_area_px", minimum=1)
+        _integer(self, "top_k", minimum=1)
+        if (not isinstance(self.classes, tuple) or not self.classes
+                or not all(isinstance(c, Integral) and not isinstance(c, bool) for c in self.classes)
+                or not all(0 <= int(c) < NUM_CLASSES for c in self.classes)
+                or len(set(self.classes)) != len(self.classes)):
+            _bad(self, "classes", f"a non-empty list of distinct class ids in 0..{NUM_CLASSES - 1}")
+        object.__setattr__(self, "classes", tuple(int(c) for c in self.classes))
+        _integer(self, "normal_window", minimum=3)
+        if self.normal_window % 2 == 0:
+            _bad(self, "normal_window", "an odd number of pixels (the window is centred on the grasp pixel)")
+        _choice(self, "method", METHODS)
+        _choice(self, "thinning_kernel", THINNING_KERNELS)
+        _positive(self, "nominal_depth_m")
+        _finite(self, "fallback_radius_px", minimum=0.0)
+        _finite(self, "approach_offset_m", minimum=0.0)
+        _finite(self, "descend_offset_m", minimum=0.0)
+        for name in ("cup_radius_m", "threshold", "nominal_depth_m", "fallback_radius_px",
+                     "approach_offset_m", "descend_offset_m"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> GraspParams:
+        return load_yaml(cls, path, overrides)
+
+    def to_yaml(self, path: str | os.PathLike) -> None:
+        save_yaml(self, path)
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+    def replace(self, **changes: Any) -> GraspParams:
+        return dataclasses.replace(self, **changes)
+
+
+def _bad(params: GraspParams, name: str, expected: str) -> None:
+    raise ValueError(f"GraspParams.{name}: expected {expected}, got {getattr(params, name)!r}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, Real) and not isinstance(value, bool)
+
+
+def _finite(params: GraspParams, name: str, minimum: float | None = None) -> None:
+    value = getattr(params, name)
+    if not _is_number(value) or not math.isfinite(value) or (minimum is not None and value < minimum):
+        _bad(params, name, "a finite number" + (f" >= {minimum:g}" if minimum is not None else ""))
+
+
+def _positive(params: GraspParams, name: str) -> None:
+    value = getattr(params, name)
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
+        _bad(params, name, "a positive finite number")
+
+
+def _integer(params: GraspParams, name: str, minimum: int) -> None:
+    value = getattr(params, name)
+    if not isinstance(value, Integral) or isinstance(value, bool) or value < minimum:
+        _bad(params, name, f"an integer >= {minimum}")
+    object.__setattr__(params, name, int(value))
+
+
+def _choice(params: GraspParams, name: str, choices: tuple[str, ...]) -> None:
+    if getattr(params, name) not in choices:
+        _bad(params, name, "one of " + ", ".join(repr(c) for c in choices))

@@ -1,0 +1,129 @@
+"""Segmentation networks by name: segmentation_models_pytorch heads over smp / timm encoders.
+
+The paper compares two heads (U-Net, DeepLabV3+) over four encoders (ResNet-50, EfficientNet-B0,
+MobileNetV3-Large, MobileViTv2) — ``PAPER_MODELS`` lists the eight combinations. Any other smp encoder
+name (e.g. ``resnet18``) or timm model behind smp's ``tu-`` prefix also works (small ones serve tests).
+
+No weights are downloaded: encoders start from random initialisation (``encoder_weights=None``)
+unless a local weights file is given (``load_encoder_weights``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import torch
+from torch import nn
+
+log = logging.getLogger(__name__)
+
+ARCHS = ("Unet", "DeepLabV3Plus")
+
+# smp 0.6 dropped its own "timm-mobilenetv3_*" encoders; the timm model behind "tu-" is the same network.
+ENCODER_ALIASES = {
+    "timm-mobilenetv3_large_100": "tu-mobilenetv3_large_100",
+    "mobilenetv3_large_100": "tu-mobilenetv3_large_100",
+    "mobilevitv2_100": "tu-mobilevitv2_100",
+}
+PAPER_ENCODERS = ("resnet50", "efficientnet-b0", "tu-mobilenetv3_large_100", "tu-mobilevitv2_100")
+PAPER_MODELS: tuple[tuple[str, str], ...] = tuple((a, e) for a in ARCHS for e in PAPER_ENCODERS)
+
+
+def canonical_arch(name: str) -> str:
+    """Case-insensitive head name -> its smp class name (``deeplabv3plus`` -> ``DeepLabV3Plus``)."""
+    for arch in ARCHS:
+        if name.lower().replace("-", "").replace("_", "") == arch.lower():
+            return arch
+    raise ValueError(f"unknown segmentation head {name!r}; expected one of {', '.join(ARCHS)}")
+
+
+def canonical_encoder(name: str) -> str:
+    """Resolve aliases and check that smp (or timm, for ``tu-`` names) knows the encoder."""
+    name = ENCODER_ALIASES.get(name, name)
+    if name.startswith("tu-"):
+        import timm
+
+        if not timm.is_model(name[3:]):
+            raise ValueError(f"unknown encoder {name!r}: timm has no model {name[3:]!r}")
+        return name
+    import segmentation_models_pytorch as smp
+
+    known = smp.encoders.get_encoder_names()
+    if name not in known:
+        raise ValueError(
+            f"unknown encoder {name!r}; the paper's encoders are {', '.join(PAPER_ENCODERS)} "
+            f"(smp 0.6 also knows e.g. resnet18, efficientnet-b1, mobilenet_v2, or any timm model as tu-NAME)"
+        )
+    return name
+
+
+def model_slug(arch: str, encoder: str) -> str:
+    """File-system friendly name of a (head, encoder) pair, e.g. ``DeepLabV3Plus-tu-mobilenetv3_large_100``."""
+    return f"{canonical_arch(arch)}-{canonical_encoder(encoder)}"
+
+
+def build_model(arch: str, encoder: str, num_classes: int,
+                encoder_weights: str | os.PathLike | None = None) -> nn.Module:
+    """A randomly initialised smp model ``arch`` over ``encoder`` with ``num_classes`` output channels.
+
+    ``encoder_weights`` is an optional local file with encoder parameters (see ``load_encoder_weights``);
+    nothing is ever fetched from the network.
+    """
+    import segmentation_models_pytorch as smp
+
+    arch, encoder = canonical_arch(arch), canonical_encoder(encoder)
+    if num_classes < 2:
+        raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+    model = getattr(smp, arch)(encoder_name=encoder, encoder_weights=None, in_channels=3, classes=num_classes)
+    if encoder_weights is not None:
+        load_encoder_weights(model, encoder_weights)
+    else:
+        log.info("encoder %s starts from random weights (no pretrained file given)", encoder)
+    return model
+
+
+def output_stride(model: nn.Module) -> int:
+    """Input height/width must be a multiple of this (the encoder's total downsampling)."""
+    return int(getattr(model.encoder, "output_stride", 32))
+
+
+def load_encoder_weights(model: nn.Module, path: str | os.PathLike) -> dict[str, int]:
+    """Load encoder parameters from a local file into ``model.encoder``.
+
+    Accepts a plain state dict or one nested under ``state_dict`` / ``model``; keys may be those of the
+    bare backbone (torchvision / timm checkpoints) or of smp's encoder. Classifier heads and other keys
+    that the encoder lacks are skipped. Raises ValueError when no parameter name or shape matches.
+    Returns counts {"loaded", "skipped", "missing"} (also logged).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"encoder weights file not found: {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unpickling failure means the file is unusable
+        raise ValueError(f"{path}: not a readable PyTorch weights file ({err})") from None
+    for key in ("state_dict", "model"):
+        if isinstance(state, dict) and isinstance(state.get(key), dict):
+            state = state[key]
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: expected a state dict of tensors, got {type(state).__name__}")
+    # timm encoders sit one level down in smp (``encoder.model``); smp's own encoders are the backbone.
+    target = model.encoder.model if hasattr(model.encoder, "model") else model.encoder
+    own = target.state_dict()
+    prefixes = ("", "encoder.", "model.", "encoder.model.", "backbone.")
+    usable: dict[str, torch.Tensor] = {}
+    for key, value in state.items():
+        for prefix in prefixes:
+            name = key[len(prefix):] if key.startswith(prefix) else None
+            if name is not None and name in own and torch.is_tensor(value) and own[name].shape == value.shape:
+                usable[name] = value
+                break
+    if not usable:
+        raise ValueError(f"{path}: no parameter matches the {type(target).__name__} encoder (names or shapes differ)")
+    target.load_state_dict(usable, strict=False)
+    counts = {"loaded": len(usable), "skipped": len(state) - len(usable), "missing": len(own) - len(usable)}
+    log.info("encoder weights from %s: %d tensors loaded, %d skipped, %d left at random init",
+             path, counts["loaded"], counts["skipped"], counts["missing"])
+    return counts

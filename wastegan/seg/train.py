@@ -1,0 +1,317 @@
+"""Segmenter training on the real set plus ``ratio x |real|`` synthetic pairs.
+
+Recipe (the paper's segmenter setup): AdamW (lr 2.5e-3, weight decay 5e-4) with a OneCycle schedule
+stepped per batch, batch 16, 20 epochs, class-weighted cross-entropy with ignore index 255, on
+image_size² random crops of short-side-resized frames (+ horizontal flip, from the loader). Optional
+light augmentation adds a vertical flip and brightness/contrast jitter (a top-down belt camera sees
+both orientations and varying light).
+
+Validation (when the real root has a ``val`` split) runs after each epoch on whole short-side-resized
+frames; the best-mIoU weights are kept as a copy (never a reference to the live parameters). Without a
+val split the final weights are the result.
+
+Run folder (nothing is silently overwritten: an existing run folder is resumed with ``resume=True``
+or refused):
+
+    run.json      resolved config + data spec (a resume must match it)
+    config.yaml   the resolved TrainConfig (re-run with --preset config.yaml)
+    last.pt       atomic training state after each epoch (model, optimiser, schedule, RNG, best copy)
+    best.pt       the segmenter checkpoint (``Segmenter.load``), rewritten atomically when val improves
+    history.json  per-epoch loss, val mIoU, seconds
+    summary.json  what was trained on, final/best val mIoU
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from wastegan import __version__
+from wastegan.atomic import torch_save, write_json
+from wastegan.classes import CLASS_NAMES, IGNORE_INDEX, NUM_CLASSES
+from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
+from wastegan.seg.data import WEIGHTINGS, build_training_data
+from wastegan.seg.infer import (
+    CHECKPOINT_FORMAT,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    TRAIN_STATE_FORMAT,
+    CheckpointError,
+    forward_padded,
+    make_checkpoint,
+    normalize,
+    read_checkpoint,
+)
+from wastegan.seg.metrics import ConfusionMatrix
+from wastegan.seg.models import build_model, canonical_arch, canonical_encoder, output_stride
+
+log = logging.getLogger(__name__)
+PRESET_DIR = Path(__file__).parent / "presets"
+
+
+class RunFolderError(ValueError):
+    """The output folder holds another run (or other files) and would be overwritten."""
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    arch: str = "DeepLabV3Plus"
+    encoder: str = "tu-mobilenetv3_large_100"
+    image_size: int = 128
+    epochs: int = 20
+    batch_size: int = 16
+    lr: float = 2.5e-3
+    weight_decay: float = 5e-4
+    pct_start: float = 0.3  # OneCycle warm-up fraction (PyTorch's default)
+    class_weighting: str = "inverse_log"
+    augment: bool = True
+    seed: int = 0
+    encoder_weights: str | None = None  # local file; None = random init (no download)
+
+    def validate(self) -> TrainConfig:
+        self.arch, self.encoder = canonical_arch(self.arch), canonical_encoder(self.encoder)
+        for name in ("image_size", "epochs", "batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.image_size < 16:
+            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
+        if not (self.lr > 0 and self.weight_decay >= 0 and 0 < self.pct_start < 1):
+            raise ValueError(f"need lr > 0, weight_decay >= 0, 0 < pct_start < 1; got {self.lr}, "
+                             f"{self.weight_decay}, {self.pct_start}")
+        if self.class_weighting not in WEIGHTINGS:
+            raise ValueError(f"class_weighting must be one of {', '.join(WEIGHTINGS)}, got {self.class_weighting!r}")
+        return self
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> TrainConfig:
+    """TrainConfig from a packaged preset name (``default``, ``tiny``, ``paper``) or a YAML path;
+    ``overrides`` that are not None replace preset values."""
+    path = Path(preset)
+    if not path.suffix:
+        path = PRESET_DIR / f"{preset}.yaml"
+        if not path.is_file():
+            raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(preset_names())} or a YAML file")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return load_yaml(TrainConfig, path, given).validate()
+
+
+def augment_batch(images: torch.Tensor, masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Light augmentation on a batch (B, 3, H, W) in [0, 1] / (B, H, W): vertical flip (p = 0.5),
+    brightness x U(0.8, 1.2), contrast about the image mean x U(0.8, 1.2). Uses torch's global RNG."""
+    b = images.shape[0]
+    flip = torch.rand(b) < 0.5
+    images, masks = images.clone(), masks.clone()
+    images[flip], masks[flip] = images[flip].flip(-2), masks[flip].flip(-2)
+    brightness = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
+    contrast = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
+    mean = images.mean(dim=(1, 2, 3), keepdim=True)
+    images = ((images - mean) * contrast + mean) * brightness
+    return images.clamp_(0.0, 1.0), masks
+
+
+class BestWeights:
+    """Keeps a deep copy of the weights with the highest validation score seen so far."""
+
+    def __init__(self):
+        self.score: float | None = None
+        self.epoch: int | None = None
+        self.state: dict[str, torch.Tensor] | None = None
+
+    def offer(self, score: float | None, model: torch.nn.Module, epoch: int) -> bool:
+        """Take a copy of ``model``'s weights if ``score`` beats the best (None = no validation: always take)."""
+        if score is not None and self.score is not None and not score > self.score:
+            return False
+        self.score, self.epoch = score, epoch
+        # clone(): state_dict() returns the live parameter tensors, which training keeps changing.
+        self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        return True
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"score": self.score, "epoch": self.epoch, "state": self.state}
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        self.score, self.epoch, self.state = data["score"], data["epoch"], data["state"]
+
+
+@torch.inference_mode()
+def validate(model: torch.nn.Module, dataset, stride: int, mean=IMAGENET_MEAN, std=IMAGENET_STD) -> dict:
+    """Metrics over ``dataset`` (mode="full" items), one frame at a time (frames differ in size)."""
+    was_training = model.training
+    model.eval()
+    cm = ConfusionMatrix(NUM_CLASSES)
+    for i in range(len(dataset)):
+        item = dataset[i]
+        logits = forward_padded(model, normalize(item["image"][None], mean, std), stride)
+        cm.update(logits.argmax(1)[0], item["mask"])
+    model.train(was_training)
+    return cm.summary()
+
+
+def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool:
+    """Check ``out`` against ``record``; returns True when a training state exists to resume from."""
+    state, run_json = out / "last.pt", out / "run.json"
+    if run_json.is_file():
+        if not resume:
+            raise RunFolderError(f"{out}: already holds a training run; pass --resume to continue it or choose "
+                                 f"another --out")
+        import json
+
+        saved = json.loads(run_json.read_text())
+        diffs = sorted(k for k in set(saved) | set(record) if saved.get(k) != record.get(k))
+        if diffs:
+            detail = "; ".join(f"{k}: {saved.get(k)!r} -> {record.get(k)!r}" for k in diffs)
+            raise RunFolderError(f"{run_json}: --resume with different settings ({detail}); use another --out")
+        return state.is_file()
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise RunFolderError(f"{out}: exists and is not an empty run folder; refusing to write into it")
+    return False
+
+
+def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
+    """Start from a trained segmenter checkpoint (fine-tuning); it must match arch/encoder/classes/size."""
+    ckpt = read_checkpoint(path)
+    mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "image_size": cfg.image_size}
+    for key, value in mine.items():
+        if ckpt.get(key) != value:
+            raise CheckpointError(f"{path}: cannot fine-tune from it: {key} is {ckpt.get(key)!r}, expected {value!r}")
+    model.load_state_dict(ckpt["state_dict"])
+
+
+def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.PathLike,
+                    synthetic: str | os.PathLike | None = None, ratio: float = 0.0, resume: bool = False,
+                    init_from: str | os.PathLike | None = None, progress: bool = True) -> dict[str, Any]:
+    """Train one segmenter (see module docstring); returns the summary dict also written to summary.json."""
+    cfg = from_dict(TrainConfig, to_dict(cfg)).validate()
+    real, out = Path(real), Path(out)
+    synthetic = Path(synthetic) if synthetic is not None else None
+    data_spec = {"real": str(real), "synthetic": str(synthetic) if synthetic and ratio else None,
+                 "ratio": float(ratio), "init_from": str(init_from) if init_from else None}
+    record = {"config": to_dict(cfg), "data": data_spec}
+
+    # All input checks happen before anything is written.
+    has_state = _prepare_run_folder(out, record, resume)
+    data = build_training_data(real, cfg.image_size, synthetic, ratio, cfg.seed, cfg.class_weighting)
+    val_set = None
+    if (real / "val").is_dir():
+        from wastegan.data.loader import SegmentationDataset
+
+        val_set = SegmentationDataset(real, "val", cfg.image_size, mode="full")
+    else:
+        log.warning("%s has no val split: keeping the final weights (no best-of-epochs selection)", real)
+
+    torch.manual_seed(cfg.seed)
+    model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights)
+    if init_from is not None and not has_state:
+        _load_init(model, Path(init_from), cfg)
+    stride = output_stride(model)
+    n = len(data.dataset)
+    batch_size = min(cfg.batch_size, n)
+    # A final batch of one sample breaks BatchNorm in training mode; drop it only in that case.
+    drop_last = n % batch_size == 1 and n > 1
+    steps_per_epoch = n // batch_size if drop_last else -(-n // batch_size)
+    loader_gen = torch.Generator().manual_seed(cfg.seed)
+    loader = torch.utils.data.DataLoader(data.dataset, batch_size=batch_size, shuffle=True, drop_last=drop_last,
+                                         generator=loader_gen, num_workers=0)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
+                                                    pct_start=cfg.pct_start)
+    criterion = torch.nn.CrossEntropyLoss(weight=torch.from_numpy(data.weights), ignore_index=IGNORE_INDEX)
+    best = BestWeights()
+    history: list[dict[str, Any]] = []
+    start_epoch = 0
+
+    if has_state:
+        try:
+            state = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
+            if state.get("format") != TRAIN_STATE_FORMAT:
+                raise ValueError("not a training state")
+            model.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            scheduler.load_state_dict(state["scheduler"])
+        except Exception as err:  # noqa: BLE001 - any failure means the state cannot be resumed
+            raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({err})") from None
+        best.load_state_dict(state["best"])
+        history = list(state["history"])
+        start_epoch = int(state["epoch"])
+        torch.set_rng_state(state["torch_rng"])
+        loader_gen.set_state(state["loader_rng"])
+        if progress:
+            tqdm.write(f"resuming {out} after epoch {start_epoch}/{cfg.epochs}")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "run.json", record)
+        save_yaml(cfg, out / "config.yaml")
+
+    provenance = {
+        "data": {**data_spec, **data.record(), "real_split": "train", "val_split": "val" if val_set else None},
+        "seed": cfg.seed,
+        "config": to_dict(cfg),
+        "created_by": f"wastegan {__version__}",
+    }
+
+    def write_best() -> None:
+        extra = {**provenance, "epoch": best.epoch, "val_miou": best.score}
+        torch_save(out / "best.pt", make_checkpoint(best.state, arch=cfg.arch, encoder=cfg.encoder,
+                                                    classes=CLASS_NAMES, image_size=cfg.image_size,
+                                                    output_stride=stride, provenance=extra))
+
+    epochs = tqdm(range(start_epoch, cfg.epochs), desc=f"train {out.name}", unit="epoch", initial=start_epoch,
+                  total=cfg.epochs, disable=not progress)
+    for epoch in epochs:
+        t0 = time.perf_counter()
+        model.train()
+        losses = []
+        for batch in tqdm(loader, desc=f"epoch {epoch + 1}", leave=False, disable=not progress):
+            images, masks = batch["image"], batch["mask"]
+            if cfg.augment:
+                images, masks = augment_batch(images, masks)
+            if (masks != IGNORE_INDEX).any():
+                loss = criterion(model(normalize(images, IMAGENET_MEAN, IMAGENET_STD)), masks)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"{out}: loss became {loss.item()} at epoch {epoch + 1}; the last good "
+                                             f"state is {out / 'last.pt'} (try a lower lr)")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                losses.append(loss.item())
+            scheduler.step()  # also on an all-ignore batch, so the schedule length stays exact
+        val = validate(model, val_set, stride) if val_set is not None else None
+        val_miou = val["miou"] if val is not None else None
+        improved = best.offer(val_miou, model, epoch + 1)
+        entry = {"epoch": epoch + 1, "loss": sum(losses) / max(len(losses), 1), "val_miou": val_miou,
+                 "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0, "best": improved}
+        history.append(entry)
+        if improved:
+            write_best()
+        torch_save(out / "last.pt", {
+            "format": TRAIN_STATE_FORMAT, "epoch": epoch + 1, "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "best": best.state_dict(),
+            "history": history, "torch_rng": torch.get_rng_state(), "loader_rng": loader_gen.get_state(),
+        })
+        write_json(out / "history.json", history)
+        epochs.set_postfix(loss=f"{entry['loss']:.3f}", val_miou="-" if val_miou is None else f"{val_miou:.3f}")
+
+    if not (out / "best.pt").is_file() and best.state is not None:
+        write_best()
+    summary = {
+        "checkpoint": str(out / "best.pt"),
+        "arch": cfg.arch, "encoder": cfg.encoder, "image_size": cfg.image_size,
+        "epochs": cfg.epochs, "best_epoch": best.epoch, "best_val_miou": best.score,
+        "final_val_miou": history[-1]["val_miou"] if history else None,
+        "train_seconds": sum(h["seconds"] for h in history),
+        "data": provenance["data"], "seed": cfg.seed,
+        "format": CHECKPOINT_FORMAT,
+    }
+    write_json(out / "summary.json", summary)
+    return summary
