@@ -1,0 +1,135 @@
+"""Domain presets: typed dataclasses for ``plant.yaml`` and ``lab.yaml`` (loaded through wastegan.config).
+
+Every randomised quantity of the waste world is a range ``[low, high]`` here, so a domain is changed
+by editing its YAML, never the code. ``load_preset("plant")`` loads a packaged preset by name;
+``load_preset(path)`` a user's YAML file (unknown keys are an error naming the file).
+
+Frames and units: metres, degrees for angles, RGB colours in 0-255, world frame W with +z up.
+The ``lab`` preset holds the robot cell's work area, surface height and camera pose so the cell can
+place a UR5 beside the bin (see ``drake_systems.scene``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+from wastegan.config import load_yaml
+
+PRESET_DIR = Path(__file__).resolve().parent
+DOMAINS = ("plant", "lab")
+
+Range = tuple[float, float]
+
+
+@dataclasses.dataclass
+class SurfacePreset:
+    kind: str = "belt"  # "belt" (dark rubber conveyor) or "bin" (light plastic bin floor / table)
+    height: float = 0.0  # z of the top of the surface in W (m)
+    center: tuple[float, float] = (0.0, 0.0)  # centre of the visual surface in W (m)
+    size: tuple[float, float] = (2.0, 1.5)  # visual surface extent along x, y (m)
+    brightness: Range = (30.0, 60.0)  # base grey level of the surface texture (0-255)
+    tint: Range = (0.9, 1.1)  # per-channel colour factor range
+    texture_pool: int = 8  # surface textures are drawn from this many cached variants
+    wall_height: float = 0.0  # bin walls around the work area (0 = none)
+    wall_thickness: float = 0.02
+
+
+@dataclasses.dataclass
+class WorkAreaPreset:
+    center: tuple[float, float] = (0.0, 0.0)  # where objects are dropped, in W (m)
+    size: tuple[float, float] = (0.9, 0.7)  # x, y extent (m)
+    inner_fraction: float = 0.6  # a trial's single contaminant lands in this central fraction of the area
+
+
+@dataclasses.dataclass
+class CameraPreset:
+    height: float = 1.0  # camera above the surface (m)
+    fov_y_deg: float = 45.0  # vertical field of view at the preset resolution
+    offset: tuple[float, float] = (0.0, 0.0)  # camera xy relative to the work-area centre (m)
+    position_jitter: float = 0.02  # uniform +- per axis (m)
+    angle_jitter_deg: float = 2.0  # uniform +- roll/pitch/yaw about the nominal top-down view
+    near: float = 0.05  # clipping / depth range (m)
+    far: float = 4.0
+
+
+@dataclasses.dataclass
+class LightingPreset:
+    n_lights: tuple[int, int] = (1, 2)  # inclusive range of directional lights
+    intensity: Range = (0.6, 1.0)
+    elevation_deg: Range = (55.0, 90.0)  # light direction above the horizon
+    warmth: Range = (-0.1, 0.1)  # colour temperature shift: + warm (more red), - cool (more blue)
+    camera_light: Range = (0.2, 0.4)  # intensity of a headlight at the camera (fills shadows)
+    shadows: bool = True
+
+
+@dataclasses.dataclass
+class ObjectsPreset:
+    n_paper: tuple[int, int] = (12, 20)  # inclusive range of paper items (class 0)
+    n_contaminants: tuple[int, int] = (2, 5)  # inclusive range of contaminant items
+    # relative frequency of contaminant classes 1..4 (rigid plastic, cardboard, metal, soft plastic)
+    contaminant_weights: tuple[float, float, float, float] = (0.3, 0.3, 0.15, 0.25)
+    mesh_pool: int = 64  # each class draws its mesh seed from 0..mesh_pool-1 (cache reuse)
+    max_tilt_deg: float = 0.5  # random tilt of the initial pose
+    drop_gap: float = 0.001  # objects start this far above the clutter under them (m)
+    candidates: int = 8  # each object goes to the lowest of this many random spots (spreads the clutter)
+
+
+@dataclasses.dataclass
+class SettlePreset:
+    time_step: float = 0.002  # discrete SAP plant step (s)
+    max_time: float = 0.12  # longest settle (simulated s)
+    check_interval: float = 0.02  # how often to test for rest (s)
+    v_tol: float = 0.05  # at rest when every object moves slower than this (m/s) ...
+    w_tol: float = 1.0  # ... and turns slower than this (rad/s)
+
+
+@dataclasses.dataclass
+class DomainPreset:
+    name: str = "plant"
+    surface: SurfacePreset = dataclasses.field(default_factory=SurfacePreset)
+    work_area: WorkAreaPreset = dataclasses.field(default_factory=WorkAreaPreset)
+    camera: CameraPreset = dataclasses.field(default_factory=CameraPreset)
+    lighting: LightingPreset = dataclasses.field(default_factory=LightingPreset)
+    objects: ObjectsPreset = dataclasses.field(default_factory=ObjectsPreset)
+    settle: SettlePreset = dataclasses.field(default_factory=SettlePreset)
+
+    def validate(self, source: str) -> DomainPreset:
+        def check(ok: bool, what: str) -> None:
+            if not ok:
+                raise ValueError(f"{source}: {what}")
+
+        check(self.surface.kind in ("belt", "bin"), f"surface.kind must be 'belt' or 'bin', got {self.surface.kind!r}")
+        for name, (lo, hi) in (("objects.n_paper", self.objects.n_paper),
+                               ("objects.n_contaminants", self.objects.n_contaminants),
+                               ("lighting.n_lights", self.lighting.n_lights)):
+            check(0 <= lo <= hi, f"{name} must be [low, high] with 0 <= low <= high, got [{lo}, {hi}]")
+        check(len(self.objects.contaminant_weights) == 4 and min(self.objects.contaminant_weights) >= 0
+              and sum(self.objects.contaminant_weights) > 0,
+              "objects.contaminant_weights must be 4 non-negative numbers with a positive sum")
+        check(self.objects.mesh_pool >= 1, "objects.mesh_pool must be >= 1")
+        check(self.objects.candidates >= 1, "objects.candidates must be >= 1")
+        check(self.camera.height > 0 and 1.0 < self.camera.fov_y_deg < 150.0,
+              "camera.height must be > 0 and camera.fov_y_deg in (1, 150)")
+        check(0 < self.camera.near < self.camera.far, "camera.near must be > 0 and < camera.far")
+        check(self.settle.time_step > 0 and self.settle.max_time >= 0 and self.settle.check_interval > 0,
+              "settle.time_step and settle.check_interval must be > 0, settle.max_time >= 0")
+        check(0 < self.work_area.inner_fraction <= 1, "work_area.inner_fraction must be in (0, 1]")
+        return self
+
+
+def preset_path(name: str) -> Path:
+    return PRESET_DIR / f"{name}.yaml"
+
+
+def load_preset(name_or_path: str | os.PathLike) -> DomainPreset:
+    """A packaged domain preset by name (``plant``, ``lab``) or a YAML file path."""
+    text = str(name_or_path)
+    if text in DOMAINS:
+        path = preset_path(text)
+    elif text.endswith((".yaml", ".yml")) or os.sep in text:
+        path = Path(text)
+    else:
+        raise ValueError(f"unknown domain {text!r}; expected one of {', '.join(DOMAINS)} or a preset .yaml file")
+    return load_yaml(DomainPreset, path).validate(str(path))

@@ -1,0 +1,557 @@
+"""The waste world as data (``SceneSpec``) and as Drake geometry (``add_scene``), plus settling.
+
+Public API (the dataset renderer and the robot cell both use it)::
+
+    spec = sample_scene(domain, seed, contaminants=None, n_paper=None, width=640, height=480, cache=None)
+        domain: "plant" | "lab" | a DomainPreset. contaminants=None draws the preset's random mix;
+        a list of class ids places exactly those contaminants inside the paper clutter (a robot
+        trial's "paper + ONE contaminant of class c" is contaminants=[c]; "paper only" is []).
+        n_paper overrides the preset's paper count. Same (domain, seed, arguments) -> same spec.
+    handles = add_scene(plant, spec, cache=None, prefix="waste")
+        Registers the surface (visual slab + HalfSpace collision + bin walls) on the world body and
+        one free body per object into a not yet finalized MultibodyPlant that is connected to a
+        SceneGraph (it may also hold a robot). Initial poses become the bodies' default poses.
+        Returns SceneHandles: bodies, body_class {BodyIndex: class id}, label_class
+        {render label: class id}, label_object {render label: object index}, model_instance.
+    result = settle(simulator, plant, handles, spec.settle)
+        Advances a Simulator until every scene object is at rest (or settle.max_time).
+    mask = labels_to_classes(label_image, handles)     int16 render labels -> uint8 ZeroWaste ids
+    world = build_world(spec, cache=None)               plant + scene graph + VTK renderer + RgbdSensor
+                                                         (what the dataset renderer uses per frame)
+
+Labels: every visual geometry carries its own RenderLabel (PerceptionProperties ("label", "id")):
+the surface and bin walls ``SURFACE_LABEL`` (class 0), object i ``OBJECT_LABEL_BASE + i`` (its class;
+paper is class 0 too). The labels start at 10000 so they never collide with the per-body default
+labels a MultibodyPlant gives a robot's geometry. Pixels whose label is not in the scene — nothing
+hit (``RenderLabel.kEmpty``) or a robot link — map to 255 (ignore): they show no waste and no belt,
+so they should neither reward nor penalise a segmenter.
+
+Contact: discrete SAP plant (time step 0.002 s), point contact, a HalfSpace floor at the surface
+height (a Box floor lets objects sink and tilt under point contact). Objects are dropped a few
+millimetres above the clutter under them (a height map of the placed objects' convex hulls), so a
+short settle brings them to rest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pydrake.geometry import (
+    AddContactMaterial,
+    Box,
+    Convex,
+    GeometryInstance,
+    HalfSpace,
+    IllustrationProperties,
+    Mesh,
+    PerceptionProperties,
+    ProximityProperties,
+    RenderLabel,
+    Rgba,
+)
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_systems.camera import LightSpec, add_rgbd_sensor, add_vtk_renderer, render_images, top_down_pose
+from drake_systems.mesh_cache import MeshCache
+from drake_systems.objects import WasteObject, load_object
+from drake_systems.objects import textures as tex
+from drake_systems.objects.base import textured_mesh
+from drake_systems.objects.shapes import rectangle_outline, star_slab_mesh
+from drake_systems.presets import DomainPreset, SettlePreset, load_preset
+from wastegan.camera import PinholeCamera
+from wastegan.classes import BACKGROUND, CONTAMINANTS, IGNORE_INDEX
+from wastegan.config import from_dict, to_dict
+
+SURFACE_LABEL = 10000
+OBJECT_LABEL_BASE = 10001
+SURFACE_THICKNESS = 0.02
+HEIGHT_CLASSES = (0.008, 0.03)  # flat / crumpled / tall boundaries of an object's height (m)
+# Point-contact stiffness per geometry (N/m; a pair combines in series): a stack of sheets or a can
+# sinks well under a millimetre into what carries it.
+POINT_STIFFNESS = 5000.0
+SURFACE_VERSION = 1
+# Coulomb friction (static, dynamic) per class: paper/cardboard grip, plastics and metal slide more.
+FRICTION = {0: (0.6, 0.5), 1: (0.4, 0.3), 2: (0.6, 0.5), 3: (0.35, 0.3), 4: (0.5, 0.4)}
+SURFACE_FRICTION = (0.7, 0.6)
+
+
+# ----------------------------------------------------------------------------------------------- spec
+@dataclasses.dataclass(frozen=True)
+class ObjectSpec:
+    class_id: int
+    mesh_seed: int
+    position: tuple[float, float, float]  # initial p_WB (m)
+    rpy: tuple[float, float, float]  # initial orientation of B in W, roll-pitch-yaw (rad)
+
+    @property
+    def X_WB(self) -> RigidTransform:
+        return RigidTransform(RollPitchYaw(*self.rpy), np.asarray(self.position, float))
+
+
+@dataclasses.dataclass(frozen=True)
+class SurfaceSpec:
+    kind: str  # "belt" or "bin"
+    height: float  # z of the top face in W
+    center: tuple[float, float]
+    size: tuple[float, float]
+    brightness: float  # base grey level of the texture (0-255)
+    tint: tuple[float, float, float]
+    texture_seed: int
+    wall_height: float = 0.0
+    wall_thickness: float = 0.02
+    work_center: tuple[float, float] = (0.0, 0.0)  # bin walls surround this work area
+    work_size: tuple[float, float] = (1.0, 1.0)
+
+
+@dataclasses.dataclass
+class SceneSpec:
+    domain: str
+    seed: int
+    surface: SurfaceSpec
+    lights: list[LightSpec]
+    camera: PinholeCamera
+    near: float
+    far: float
+    objects: list[ObjectSpec]
+    settle: SettlePreset
+    shadows: bool = True
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SceneSpec:
+        data = dict(data)
+        return cls(
+            domain=str(data["domain"]), seed=int(data["seed"]),
+            surface=from_dict(SurfaceSpec, {k: tuple(v) if isinstance(v, list) else v
+                                            for k, v in data["surface"].items()}, "scene.surface"),
+            lights=[LightSpec(tuple(d["direction"]), float(d["intensity"]), tuple(d["color"]), d["frame"])
+                    for d in data["lights"]],
+            camera=PinholeCamera.from_dict(data["camera"]), near=float(data["near"]), far=float(data["far"]),
+            objects=[ObjectSpec(int(o["class_id"]), int(o["mesh_seed"]), tuple(o["position"]), tuple(o["rpy"]))
+                     for o in data["objects"]],
+            settle=from_dict(SettlePreset, data["settle"], "scene.settle"), shadows=bool(data.get("shadows", True)),
+        )
+
+    def object_classes(self) -> list[int]:
+        return [o.class_id for o in self.objects]
+
+
+# -------------------------------------------------------------------------------------------- sampling
+def _preset(domain: str | DomainPreset) -> DomainPreset:
+    return domain if isinstance(domain, DomainPreset) else load_preset(domain)
+
+
+def _uniform(rng: np.random.Generator, bounds) -> float:
+    lo, hi = bounds
+    return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+
+
+def _integer(rng: np.random.Generator, bounds) -> int:
+    lo, hi = bounds
+    return int(rng.integers(int(lo), int(hi) + 1))
+
+
+def sample_lights(rng: np.random.Generator, preset: DomainPreset) -> list[LightSpec]:
+    cfg = preset.lighting
+    lights = []
+    for _ in range(_integer(rng, cfg.n_lights)):
+        elevation = np.radians(_uniform(rng, cfg.elevation_deg))
+        azimuth = rng.uniform(0, 2 * np.pi)
+        direction = -np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                               np.sin(elevation)])  # travels down towards the scene
+        warmth = _uniform(rng, cfg.warmth)
+        color = np.array([1.0 + warmth, 1.0, 1.0 - warmth])
+        lights.append(LightSpec(tuple(direction.tolist()), _uniform(rng, cfg.intensity),
+                                tuple((color / color.max()).tolist()), "world"))
+    lights.append(LightSpec((0.0, 0.0, 1.0), _uniform(rng, cfg.camera_light), (1.0, 1.0, 1.0), "camera"))
+    return lights
+
+
+def sample_camera(rng: np.random.Generator, preset: DomainPreset, width: int, height: int) -> PinholeCamera:
+    cam = preset.camera
+    jitter = np.radians(cam.angle_jitter_deg)
+    target = np.array([preset.work_area.center[0] + cam.offset[0], preset.work_area.center[1] + cam.offset[1],
+                       preset.surface.height])
+    target[:2] += rng.uniform(-cam.position_jitter, cam.position_jitter, 2)
+    h = cam.height + rng.uniform(-cam.position_jitter, cam.position_jitter)
+    roll, pitch, yaw = rng.uniform(-jitter, jitter, 3)
+    return PinholeCamera.from_fov(width, height, np.radians(cam.fov_y_deg), top_down_pose(target, h, roll, pitch, yaw))
+
+
+def nominal_camera(domain: str | DomainPreset, width: int = 640, height: int = 480) -> PinholeCamera:
+    """The preset's camera without jitter (meta.json reports it; the robot cell mounts it)."""
+    preset = _preset(domain)
+    target = (preset.work_area.center[0] + preset.camera.offset[0],
+              preset.work_area.center[1] + preset.camera.offset[1], preset.surface.height)
+    return PinholeCamera.from_fov(width, height, np.radians(preset.camera.fov_y_deg),
+                                  top_down_pose(target, preset.camera.height))
+
+
+def hull_surface_points(obj: WasteObject, spacing: float = 0.003) -> np.ndarray:
+    """Points covering the surface of ``obj``'s convex parts about every ``spacing`` metres (in B),
+    drawn with a fixed seed so placement stays deterministic."""
+    key = str(obj.folder)
+    if key not in _SURFACE_POINTS:
+        import trimesh
+
+        points = []
+        for path in obj.collision_paths:
+            part = trimesh.load(path, force="mesh", process=False)
+            count = int(np.clip(part.area / spacing**2, 200, 20000))
+            sample, _ = trimesh.sample.sample_surface(part, count, seed=0)
+            points += [np.asarray(part.vertices), sample]
+        _SURFACE_POINTS[key] = np.concatenate(points)
+    return _SURFACE_POINTS[key]
+
+
+_SURFACE_POINTS: dict[str, np.ndarray] = {}
+
+
+class _HeightMap:
+    """Height of the clutter above the surface on a grid: where the next object is dropped.
+
+    Each placed object raises the cells it covers to its own top there (its hull's surface points,
+    rotated and binned), so a sheet on a sheet starts a few millimetres above it rather than above
+    the tallest point of everything under its footprint.
+    """
+
+    def __init__(self, center, size, margin: float = 0.3, cell: float = 0.004):
+        self.cell = cell
+        self.origin = np.asarray(center, float) - np.asarray(size, float) / 2 - margin
+        self.shape = tuple(np.ceil((np.asarray(size, float) + 2 * margin) / cell).astype(int))  # (nx, ny)
+        self.z = np.zeros(self.shape[0] * self.shape[1], np.float64)  # flat, index = ix * ny + iy
+
+    def cells(self, p_W: np.ndarray) -> np.ndarray:
+        ij = np.floor((p_W[:, :2] - self.origin) / self.cell).astype(np.int64)
+        ij = np.clip(ij, 0, np.array(self.shape) - 1)
+        return ij[:, 0] * self.shape[1] + ij[:, 1]
+
+    def rest_height(self, p: np.ndarray, xy: np.ndarray, gap: float) -> tuple[float, np.ndarray]:
+        """z of the body origin above the surface so the object (points ``p`` rotated into W, relative
+        to the origin) clears the clutter by ``gap``: max over points of (map height - point height)."""
+        cells = self.cells(p + np.array([xy[0], xy[1], 0.0]))
+        return float(np.max(self.z[cells] - p[:, 2])) + gap, cells
+
+    def commit(self, p: np.ndarray, cells: np.ndarray, z_origin: float) -> None:
+        """Raise the map to the placed object's top on every cell it covers."""
+        np.maximum.at(self.z, cells, z_origin + p[:, 2])
+
+
+def height_class(height: float) -> int:
+    return int(np.searchsorted(HEIGHT_CLASSES, height))
+
+
+def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] | None = None,
+                 n_paper: int | None = None, width: int = 640, height: int = 480,
+                 cache: MeshCache | None = None) -> SceneSpec:
+    """Draw a scene of ``domain`` (see the module docstring). Deterministic in all arguments."""
+    preset = _preset(domain)
+    cache = cache or MeshCache()
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE1E]))
+    cfg = preset.objects
+    if contaminants is None:
+        weights = np.asarray(cfg.contaminant_weights, float)
+        n_cont = _integer(rng, cfg.n_contaminants)
+        contaminants = [int(c) for c in rng.choice(CONTAMINANTS, size=n_cont, p=weights / weights.sum())]
+        inner = False
+    else:
+        bad = [c for c in contaminants if c not in CONTAMINANTS]
+        if bad:
+            raise ValueError(f"contaminants must be class ids in {list(CONTAMINANTS)}, got {bad}")
+        contaminants = [int(c) for c in contaminants]
+        inner = True
+    if n_paper is None:
+        n_paper = _integer(rng, cfg.n_paper)
+    elif n_paper < 0:
+        raise ValueError(f"n_paper must be >= 0, got {n_paper}")
+
+    # Drop order: paper first, contaminants among the later half, so they lie in and on the clutter;
+    # then flat items before crumpled ones before tall ones (balls, cans, bottles), so no rigid sheet
+    # starts balanced on a crumple or a can: each layer lands on a support that is already level.
+    order: list[int] = [BACKGROUND] * n_paper
+    for c in contaminants:
+        order.insert(int(rng.integers(n_paper // 2, len(order) + 1)), c)
+    items = [(class_id, int(rng.integers(cfg.mesh_pool))) for class_id in order]
+    loaded = [load_object(class_id, mesh_seed, cache) for class_id, mesh_seed in items]
+    drop_order = sorted(range(len(items)), key=lambda k: (height_class(loaded[k].extents[2]), k))
+
+    area = preset.work_area
+    surface = preset.surface
+    heights = _HeightMap(area.center, area.size)
+    tilt = np.radians(cfg.max_tilt_deg)
+    objects = []
+    for k in drop_order:
+        (class_id, mesh_seed), obj = items[k], loaded[k]
+        half = np.asarray(area.size) / 2
+        if inner and class_id != BACKGROUND:
+            half = half * area.inner_fraction
+        points = hull_surface_points(obj)
+        best = None
+        for _ in range(cfg.candidates):  # the lowest of a few random spots: clutter spreads, no towers
+            rpy = (float(rng.uniform(-tilt, tilt)), float(rng.uniform(-tilt, tilt)), float(rng.uniform(-np.pi, np.pi)))
+            R = RollPitchYaw(*rpy).ToRotationMatrix().matrix()
+            p = points @ R.T
+            limit = half
+            if surface.wall_height > 0:  # keep the whole (rotated) object inside the bin walls
+                limit = np.maximum(half - np.abs(p[:, :2]).max(axis=0) - 0.002, 0.0)
+            xy = np.asarray(area.center) + rng.uniform(-limit, limit)
+            z_rel, cells = heights.rest_height(p, xy, cfg.drop_gap)
+            if best is None or z_rel < best[0]:
+                best = (z_rel, cells, p, xy, rpy)
+        z_rel, cells, p, xy, rpy = best
+        heights.commit(p, cells, z_rel)
+        z = surface.height + z_rel
+        objects.append(ObjectSpec(class_id, mesh_seed, (float(xy[0]), float(xy[1]), float(z)), rpy))
+
+    texture_rng = np.random.default_rng(np.random.SeedSequence([int(rng.integers(surface.texture_pool)), 0x5F]))
+    surface_spec = SurfaceSpec(
+        kind=surface.kind, height=surface.height, center=tuple(surface.center), size=tuple(surface.size),
+        brightness=_uniform(texture_rng, surface.brightness),
+        tint=tuple(_uniform(texture_rng, surface.tint) for _ in range(3)),
+        texture_seed=int(texture_rng.integers(1 << 30)), wall_height=surface.wall_height,
+        wall_thickness=surface.wall_thickness, work_center=tuple(area.center), work_size=tuple(area.size),
+    )
+    return SceneSpec(domain=preset.name, seed=int(seed), surface=surface_spec, lights=sample_lights(rng, preset),
+                     camera=sample_camera(rng, preset, width, height), near=preset.camera.near,
+                     far=preset.camera.far, objects=objects, settle=preset.settle,
+                     shadows=preset.lighting.shadows)
+
+
+# ----------------------------------------------------------------------------------------- surface mesh
+def surface_texture(spec: SurfaceSpec, pixels_per_m: float = 400.0) -> np.ndarray:
+    """Belt: dark rubber with lengthwise wear streaks and specks. Bin: light plastic with scratches."""
+    rng = np.random.default_rng(spec.texture_seed)
+    w, h = (int(round(s * pixels_per_m)) for s in spec.size)
+    base = np.clip(np.asarray(spec.tint) * spec.brightness, 0, 255)
+    img = tex.solid((h, w), base).astype(np.float32)
+    if spec.kind == "belt":
+        streaks = cv2.resize(rng.normal(0, 1, (1, w // 4)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+        img *= (1.0 + 0.08 * streaks)[..., None]
+        specks = rng.random((h, w)) < 0.004
+        img[specks] = img[specks] * rng.uniform(1.3, 2.0)
+        for _ in range(int(rng.integers(2, 6))):  # belt joints / scuffs across the belt
+            x = int(rng.integers(0, w))
+            img[:, x:x + int(rng.integers(2, 8))] *= rng.uniform(0.7, 0.9)
+    else:
+        for _ in range(int(rng.integers(20, 60))):
+            p0 = rng.integers(0, (w, h))
+            p1 = p0 + rng.normal(0, 25, 2).astype(int)
+            cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), tuple(float(v) * 0.92 for v in base), 1)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    return tex.add_grain(rng, img, 5.0 if spec.kind == "belt" else 3.0, cells=6)
+
+
+def surface_mesh_folder(spec: SurfaceSpec, cache: MeshCache) -> Path:
+    """Cached textured slab for the surface (its top face is the z = +thickness/2 plane of its frame)."""
+    fields = json.dumps([spec.kind, spec.size, round(spec.brightness, 3), [round(t, 4) for t in spec.tint],
+                         spec.texture_seed])
+    key = f"surfaces/{spec.kind}/v{SURFACE_VERSION}/{hashlib.sha1(fields.encode()).hexdigest()[:16]}"
+
+    def build(folder: Path) -> None:
+        from drake_systems.mesh_cache import export_textured_obj
+
+        outline = rectangle_outline(spec.size[0] / 2, spec.size[1] / 2, 8)
+        vertices, faces, uv = star_slab_mesh(outline, 1, lambda xy: np.zeros(len(xy)), SURFACE_THICKNESS)
+        mesh = textured_mesh(vertices, faces, uv, surface_texture(spec))
+        export_textured_obj(mesh, folder, specular=0.05 if spec.kind == "belt" else 0.15, shininess=6.0)
+
+    return cache.get_or_build(key, build)
+
+
+# ------------------------------------------------------------------------------------------ into Drake
+@dataclasses.dataclass
+class SceneHandles:
+    model_instance: object  # ModelInstanceIndex of the waste objects
+    bodies: list  # RigidBody per object, in spec order
+    objects: list[WasteObject]
+    body_class: dict  # BodyIndex -> ZeroWaste class id
+    label_class: dict[int, int]  # render label value -> class id (surface included)
+    label_object: dict[int, int]  # render label value -> object index (surface = -1)
+    hull_ids: list  # GeometryIds of the objects' convex collision parts
+    support_ids: list  # GeometryIds of the surface HalfSpace and bin walls
+
+    def class_lut(self) -> np.ndarray:
+        """Lookup table over int16 label values: class id, 255 for every label not in the scene."""
+        lut = np.full(1 << 15, IGNORE_INDEX, np.uint8)
+        for label, class_id in self.label_class.items():
+            lut[label] = class_id
+        return lut
+
+
+def labels_to_classes(label_image: np.ndarray, handles: SceneHandles) -> np.ndarray:
+    """(H, W) int16 render labels -> (H, W) uint8 ZeroWaste ids (255 = nothing / not scene geometry)."""
+    labels = np.clip(np.asarray(label_image).astype(np.int32), 0, (1 << 15) - 1)
+    return handles.class_lut()[labels]
+
+
+def labels_to_instances(label_image: np.ndarray, handles: SceneHandles) -> np.ndarray:
+    """(H, W) render labels -> object index + 1 per pixel (0 = surface or nothing); int32."""
+    lut = np.zeros(1 << 15, np.int32)
+    for label, index in handles.label_object.items():
+        lut[label] = index + 1
+    return lut[np.clip(np.asarray(label_image).astype(np.int32), 0, (1 << 15) - 1)]
+
+
+def _visual_instance(X, shape, name: str, label: int, diffuse: tuple | None = None) -> GeometryInstance:
+    instance = GeometryInstance(X, shape, name)
+    perception = PerceptionProperties()
+    perception.AddProperty("label", "id", RenderLabel(label))
+    illustration = IllustrationProperties()
+    if diffuse is not None:
+        perception.AddProperty("phong", "diffuse", Rgba(*diffuse))
+        illustration.AddProperty("phong", "diffuse", Rgba(*diffuse))
+    instance.set_perception_properties(perception)
+    instance.set_illustration_properties(illustration)
+    return instance
+
+
+def contact_properties(friction: tuple[float, float]) -> ProximityProperties:
+    properties = ProximityProperties()
+    AddContactMaterial(point_stiffness=POINT_STIFFNESS, friction=CoulombFriction(*friction), properties=properties)
+    return properties
+
+
+def add_surface(plant, spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste") -> list:
+    """Surface visual, HalfSpace collision and bin walls on the world body; returns the collision ids."""
+    world = plant.world_body()
+    ids = []
+    folder = surface_mesh_folder(spec, cache)
+    X_visual = RigidTransform([spec.center[0], spec.center[1], spec.height - SURFACE_THICKNESS / 2])
+    plant.RegisterVisualGeometry(world, _visual_instance(X_visual, Mesh(str(folder / "visual.obj")),
+                                                         f"{prefix}_surface_visual", SURFACE_LABEL))
+    ids.append(plant.RegisterCollisionGeometry(world, HalfSpace.MakePose([0, 0, 1], [0, 0, spec.height]),
+                                               HalfSpace(), f"{prefix}_surface_collision",
+                                               contact_properties(SURFACE_FRICTION)))
+    if spec.wall_height > 0:
+        t, h = spec.wall_thickness, spec.wall_height
+        (cx, cy), (sx, sy) = spec.work_center, spec.work_size
+        colour = tuple(np.clip(np.asarray(spec.tint) * spec.brightness * 0.9 / 255, 0, 1).tolist()) + (1.0,)
+        walls = [((cx + (sx + t) / 2, cy), (t, sy + 2 * t)), ((cx - (sx + t) / 2, cy), (t, sy + 2 * t)),
+                 ((cx, cy + (sy + t) / 2), (sx, t)), ((cx, cy - (sy + t) / 2), (sx, t))]
+        for i, ((x, y), (wx, wy)) in enumerate(walls):
+            X = RigidTransform([x, y, spec.height + h / 2])
+            plant.RegisterVisualGeometry(world, _visual_instance(X, Box(wx, wy, h), f"{prefix}_wall_{i}_visual",
+                                                                 SURFACE_LABEL, colour))
+            ids.append(plant.RegisterCollisionGeometry(world, X, Box(wx, wy, h), f"{prefix}_wall_{i}_collision",
+                                                       contact_properties(SURFACE_FRICTION)))
+    return ids
+
+
+def add_scene(plant, scene_graph, spec: SceneSpec, cache: MeshCache | None = None,
+              prefix: str = "waste") -> SceneHandles:
+    """Register ``spec``'s surface and objects in ``plant`` (see the module docstring)."""
+    if plant.is_finalized():
+        raise ValueError("add_scene needs a MultibodyPlant that is not finalized yet")
+    if not plant.geometry_source_is_registered():
+        raise ValueError("add_scene needs a MultibodyPlant registered with a SceneGraph (use AddMultibodyPlant)")
+    cache = cache or MeshCache()
+    support_ids = add_surface(plant, spec.surface, cache, prefix)
+    hull_ids = []
+    instance = plant.AddModelInstance(f"{prefix}_objects")
+    bodies, objects = [], []
+    body_class, label_class, label_object = {}, {SURFACE_LABEL: BACKGROUND}, {SURFACE_LABEL: -1}
+    if OBJECT_LABEL_BASE + len(spec.objects) >= RenderLabel.kMaxUnreserved:
+        raise ValueError(f"too many objects for distinct render labels: {len(spec.objects)}")
+    for i, object_spec in enumerate(spec.objects):
+        obj = load_object(object_spec.class_id, object_spec.mesh_seed, cache)
+        com = np.asarray(obj.com)
+        inertia = np.asarray(obj.inertia)
+        M = SpatialInertia.MakeFromCentralInertia(
+            obj.mass, com, RotationalInertia(inertia[0, 0], inertia[1, 1], inertia[2, 2],
+                                             inertia[0, 1], inertia[0, 2], inertia[1, 2]))
+        body = plant.AddRigidBody(f"{prefix}_{i:03d}_class{obj.class_id}", instance, M)
+        label = OBJECT_LABEL_BASE + i
+        plant.RegisterVisualGeometry(body, _visual_instance(RigidTransform(), Mesh(str(obj.visual_path)),
+                                                            f"{prefix}_{i:03d}_visual", label))
+        properties = contact_properties(FRICTION[obj.class_id])
+        for j, path in enumerate(obj.collision_paths):
+            hull_ids.append(plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(str(path)),
+                                                            f"{prefix}_{i:03d}_collision_{j}", properties))
+        plant.SetDefaultFloatingBaseBodyPose(body, object_spec.X_WB)
+        bodies.append(body)
+        objects.append(obj)
+        body_class[body.index()] = obj.class_id
+        label_class[label] = obj.class_id
+        label_object[label] = i
+    return SceneHandles(instance, bodies, objects, body_class, label_class, label_object, hull_ids, support_ids)
+
+
+# -------------------------------------------------------------------------------------------- settling
+@dataclasses.dataclass
+class SettleResult:
+    time: float  # simulated seconds spent settling
+    settled: bool  # every object below the velocity tolerances at the end
+    max_speed: float  # fastest object's translational speed at the end (m/s)
+    max_angular_speed: float  # (rad/s)
+
+
+def object_speeds(plant, plant_context, handles: SceneHandles) -> tuple[float, float]:
+    """Largest translational (m/s) and angular (rad/s) speed among the scene objects."""
+    if not handles.bodies:
+        return 0.0, 0.0
+    v = plant.GetVelocities(plant_context, handles.model_instance).reshape(-1, 6)  # per free body [w, v]
+    return float(np.linalg.norm(v[:, 3:], axis=1).max()), float(np.linalg.norm(v[:, :3], axis=1).max())
+
+
+def settle(simulator: Simulator, plant, handles: SceneHandles, config: SettlePreset) -> SettleResult:
+    """Advance ``simulator`` in steps of ``config.check_interval`` until all scene objects are slower
+    than (v_tol, w_tol) or ``config.max_time`` simulated seconds have passed."""
+    context = simulator.get_context()
+    plant_context = plant.GetMyContextFromRoot(context)
+    start = context.get_time()
+    speed, spin = object_speeds(plant, plant_context, handles)
+    while context.get_time() - start < config.max_time - 1e-9:
+        simulator.AdvanceTo(min(context.get_time() + config.check_interval, start + config.max_time))
+        speed, spin = object_speeds(plant, plant_context, handles)
+        if speed < config.v_tol and spin < config.w_tol:
+            break
+    return SettleResult(context.get_time() - start, bool(speed < config.v_tol and spin < config.w_tol), speed, spin)
+
+
+# -------------------------------------------------------------------------------------- dataset world
+@dataclasses.dataclass
+class World:
+    diagram: object
+    plant: object
+    scene_graph: object
+    handles: SceneHandles
+    sensor: object
+    spec: SceneSpec
+
+    def simulator(self) -> Simulator:
+        simulator = Simulator(self.diagram)
+        simulator.Initialize()
+        return simulator
+
+    def render(self, diagram_context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb uint8, depth metres float32, class mask uint8) in the context's current state."""
+        rgb, depth, label = render_images(self.sensor, diagram_context)
+        return rgb, depth, labels_to_classes(label, self.handles)
+
+
+def plant_config(settle_cfg: SettlePreset) -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(time_step=settle_cfg.time_step, discrete_contact_approximation="sap",
+                                contact_model="point")
+
+
+def build_world(spec: SceneSpec, cache: MeshCache | None = None) -> World:
+    """A diagram with only the waste world: SAP plant + scene graph + VTK renderer + RgbdSensor."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
+    add_vtk_renderer(scene_graph, spec.lights, clear_color=(0.05, 0.05, 0.05), shadows=spec.shadows)
+    handles = add_scene(plant, scene_graph, spec, cache)
+    plant.Finalize()
+    sensor = add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far)
+    diagram = builder.Build()
+    return World(diagram, plant, scene_graph, handles, sensor, spec)

@@ -1,0 +1,180 @@
+"""The Drake waste scene: labels per geometry -> class ids, depth on bare surface, sampling protocol,
+use inside a plant that also holds other bodies, settling."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.geometry import Box
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction
+from pydrake.systems.framework import DiagramBuilder
+
+from drake_systems.camera import add_rgbd_sensor, add_vtk_renderer, render_images
+from drake_systems.mesh_cache import MeshCache
+from drake_systems.objects import load_object
+from drake_systems.presets import load_preset
+from drake_systems.scene import (
+    ObjectSpec,
+    add_scene,
+    build_world,
+    hull_surface_points,
+    labels_to_classes,
+    labels_to_instances,
+    nominal_camera,
+    plant_config,
+    sample_scene,
+    settle,
+)
+
+W, H = 160, 120
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return MeshCache(tmp_path_factory.mktemp("mesh_cache"))
+
+
+def resting(cache, class_id, seed, xy, surface_z=0.0):
+    """An object spec lying on the surface at ``xy`` (no tilt), 0.5 mm above it."""
+    obj = load_object(class_id, seed, cache)
+    z = surface_z - hull_surface_points(obj)[:, 2].min() + 0.0005
+    return ObjectSpec(class_id, seed, (float(xy[0]), float(xy[1]), float(z)), (0.0, 0.0, 0.0))
+
+
+def fixed_camera_spec(cache, objects, domain="plant"):
+    """A sampled scene with the nominal (unjittered) camera and the given objects."""
+    spec = sample_scene(domain, 0, contaminants=[], n_paper=0, width=W, height=H, cache=cache)
+    spec.camera = nominal_camera(domain, W, H)
+    spec.objects = objects
+    return spec
+
+
+def test_mask_has_exactly_the_classes_placed_in_view(cache):
+    spots = [(-0.3, -0.2), (0.3, -0.2), (-0.3, 0.2), (0.3, 0.2)]
+    objects = [resting(cache, c, 1, xy) for c, xy in zip((1, 2, 3, 4), spots)]
+    world = build_world(fixed_camera_spec(cache, objects), cache)
+    simulator = world.simulator()
+    rgb, depth, mask = world.render(simulator.get_context())
+    assert rgb.shape == (H, W, 3) and depth.shape == (H, W) and mask.shape == (H, W)
+    assert set(np.unique(mask).tolist()) == {0, 1, 2, 3, 4}
+    _, _, label = render_images(world.sensor, simulator.get_context())
+    instances = labels_to_instances(label, world.handles)
+    assert set(np.unique(instances).tolist()) == {0, 1, 2, 3, 4}
+    for index, spec in enumerate(objects):  # each object's pixels carry its own class
+        assert set(np.unique(mask[instances == index + 1]).tolist()) == {spec.class_id}
+
+    # the same view with one contaminant removed has exactly one class fewer
+    world = build_world(fixed_camera_spec(cache, objects[:3]), cache)
+    _, _, mask = world.render(world.simulator().get_context())
+    assert set(np.unique(mask).tolist()) == {0, 1, 2, 3}
+
+
+def test_paper_is_background(cache):
+    world = build_world(fixed_camera_spec(cache, [resting(cache, 0, 2, (0.0, 0.0))]), cache)
+    _, _, label = render_images(world.sensor, world.simulator().get_context())
+    assert (labels_to_instances(label, world.handles) == 1).sum() > 50  # the sheet is in view
+    assert set(np.unique(labels_to_classes(label, world.handles)).tolist()) == {0}
+
+
+@pytest.mark.parametrize("domain", ["plant", "lab"])
+def test_depth_equals_camera_to_surface_distance_on_bare_surface(cache, domain):
+    preset = load_preset(domain)
+    world = build_world(fixed_camera_spec(cache, [resting(cache, 3, 0, preset.work_area.center)], domain), cache)
+    _, depth, mask = world.render(world.simulator().get_context())
+    _, _, label = render_images(world.sensor, world.simulator().get_context())
+    bare = (labels_to_instances(label, world.handles) == 0) & (mask == 0)
+    if preset.surface.wall_height > 0:
+        # bin walls are class 0 too but stand above the floor: keep pixels whose ray hits the floor
+        # inside the work area
+        cam = world.spec.camera
+        v, u = np.nonzero(bare)
+        p = cam.deproject(u, v, np.full(len(u), preset.camera.height))
+        inside = (np.abs(p[:, 0] - preset.work_area.center[0]) < preset.work_area.size[0] / 2 - 0.01) & \
+                 (np.abs(p[:, 1] - preset.work_area.center[1]) < preset.work_area.size[1] / 2 - 0.01)
+        bare[v[~inside], u[~inside]] = False
+    assert bare.sum() > 0.3 * W * H
+    expected = preset.camera.height  # camera looks straight down from this height above the surface
+    assert np.allclose(depth[bare], expected, atol=1e-3)
+    # the can is closer than the surface
+    assert np.nanmin(depth[mask == 3]) < expected - 0.03
+
+
+def test_sample_scene_protocol_and_determinism(cache):
+    trial = sample_scene("lab", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    assert sorted(trial.object_classes()) == [0, 0, 0, 0, 3]
+    metal = next(o for o in trial.objects if o.class_id == 3)
+    area = load_preset("lab").work_area
+    inner = np.asarray(area.size) / 2 * area.inner_fraction
+    assert np.all(np.abs(np.asarray(metal.position[:2]) - area.center) <= inner + 1e-9)
+    paper_only = sample_scene("lab", 5, contaminants=[], n_paper=3, width=W, height=H, cache=cache)
+    assert paper_only.object_classes() == [0, 0, 0]
+    again = sample_scene("lab", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    assert again.to_dict() == trial.to_dict()
+    other = sample_scene("lab", 6, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    assert other.to_dict() != trial.to_dict()
+    plant = sample_scene("plant", 1, width=W, height=H, cache=cache)
+    preset = load_preset("plant")
+    n_paper = plant.object_classes().count(0)
+    assert preset.objects.n_paper[0] <= n_paper <= preset.objects.n_paper[1]
+    assert n_paper > len(plant.objects) - n_paper  # paper dominates
+    with pytest.raises(ValueError, match="contaminants must be class ids"):
+        sample_scene("lab", 0, contaminants=[0], cache=cache)
+    # round trip through JSON-able data
+    from drake_systems.scene import SceneSpec
+
+    assert SceneSpec.from_dict(trial.to_dict()).to_dict() == trial.to_dict()
+
+
+def test_scene_in_a_plant_with_other_bodies_and_settle(cache):
+    """A robot-like body outside the scene keeps its own label (-> 255) and the scene settles."""
+    spec = sample_scene("lab", 2, contaminants=[2], n_paper=2, width=W, height=H, cache=cache)
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
+    add_vtk_renderer(scene_graph, spec.lights, shadows=False)
+    # a "robot link" welded in front of the camera, registered before the scene (default labels)
+    link = plant.AddRigidBody("link", plant.AddModelInstance("robot"))
+    plant.WeldFrames(plant.world_frame(), link.body_frame(),
+                     RigidTransform([spec.camera.pose[0, 3], spec.camera.pose[1, 3], 0.4]))
+    plant.RegisterVisualGeometry(link, RigidTransform(), Box(0.05, 0.05, 0.05), "link_visual",
+                                 np.array([0.8, 0.8, 0.8, 1.0]))
+    plant.RegisterCollisionGeometry(link, RigidTransform(), Box(0.05, 0.05, 0.05), "link_collision",
+                                    CoulombFriction(0.5, 0.5))
+    handles = add_scene(plant, scene_graph, spec, cache)
+    plant.Finalize()
+    sensor = add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far)
+    diagram = builder.Build()
+    assert sorted(handles.body_class.values()) == [0, 0, 2]
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    config = dataclasses.replace(spec.settle, max_time=1.0, v_tol=0.02, w_tol=0.5)
+    result = settle(simulator, plant, handles, config)
+    assert result.settled and result.time < 1.0
+    _, depth, label = render_images(sensor, simulator.get_context())
+    mask = labels_to_classes(label, handles)
+    centre = mask[H // 2 - 2:H // 2 + 3, W // 2 - 2:W // 2 + 3]
+    assert (centre == 255).all()  # the link is not part of the scene: ignore
+    assert set(np.unique(mask).tolist()) <= {0, 2, 255} and 0 in mask
+    # objects rest on the surface: nothing below the floor or floating
+    plant_context = plant.GetMyContextFromRoot(simulator.get_context())
+    for body, obj in zip(handles.bodies, handles.objects):
+        X = plant.EvalBodyPoseInWorld(plant_context, body)
+        low = (hull_surface_points(obj) @ X.rotation().matrix().T + X.translation())[:, 2].min()
+        assert -0.003 < low - spec.surface.height < 0.06
+
+
+def test_preset_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="unknown domain 'desert'"):
+        load_preset("desert")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nobjects:\n  n_paperz: [1, 2]\n")
+    with pytest.raises(ValueError, match="bad.yaml.*n_paperz"):
+        load_preset(bad)
+    inverted = tmp_path / "inverted.yaml"
+    inverted.write_text("name: x\nobjects:\n  n_paper: [5, 2]\n")
+    with pytest.raises(ValueError, match="objects.n_paper"):
+        load_preset(inverted)
