@@ -115,3 +115,14 @@ def test_declared_classes_are_parsed_and_checked(tmp_path):
     odd = write_toy_dataset(tmp_path / "b", {"train": 2}, meta={"classes": names + ["glass"]})
     with pytest.raises(DatasetError, match="6 classes"):
         build_training_data(odd, 32)
+
+
+def test_rendered_meta_class_block_is_understood(tmp_path):
+    """The renderer's meta.json writes classes as {"names": [...], "ids": [...], "ignore": 255}."""
+    from wastegan.classes import CLASS_NAMES
+    from wastegan.data.layout import write_meta
+    from wastegan.seg.data import check_classes, dataset_class_names
+
+    write_meta(tmp_path, {"classes": {"names": list(CLASS_NAMES), "ids": [0, 1, 2, 3, 4], "ignore": 255}})
+    assert dataset_class_names(tmp_path) == list(CLASS_NAMES)
+    check_classes(tmp_path, CLASS_NAMES, "the segmenter")

@@ -83,7 +83,8 @@ def class_weights(frequencies: np.ndarray | list[float], method: str = "inverse_
 def dataset_class_names(root: str | os.PathLike) -> list[str] | None:
     """Class names a dataset's meta.json declares (ordered by id), or None when it declares none.
 
-    Understands a list of names, a {name: id} or {id: name} mapping, or a list of {"name", "id"} records.
+    Understands the renderer's {"names": [...], "ids": [...]} block, a list of names, a {name: id} or
+    {id: name} mapping, or a list of {"name", "id"} records.
     """
     meta = read_meta(root)
     classes = meta.get("classes", meta.get("class_names"))
@@ -92,7 +93,10 @@ def dataset_class_names(root: str | os.PathLike) -> list[str] | None:
         return None if n is None else [f"class_{i}" for i in range(int(n))]
     path = Path(root) / "meta.json"
     try:
-        if isinstance(classes, dict):
+        if isinstance(classes, dict) and "names" in classes:
+            names = [str(n) for n in classes["names"]]
+            items = list(zip((int(i) for i in classes.get("ids", range(len(names)))), names))
+        elif isinstance(classes, dict):
             items = [(int(v), str(k)) if not str(k).isdigit() else (int(k), str(v)) for k, v in classes.items()]
         elif classes and isinstance(classes[0], dict):
             items = [(int(c["id"]), str(c["name"])) for c in classes]
