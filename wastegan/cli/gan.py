@@ -1,7 +1,93 @@
-"""`wastegan gan` commands."""
+"""`wastegan gan` commands: train WasteGAN / its baselines and generate synthetic image+mask pairs."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
+from wastegan.cli.common import fail, user_errors, wrote
+
 app = typer.Typer(no_args_is_help=True)
+
+
+@app.command("train")
+@user_errors
+def train(
+    data: Path = typer.Option(..., "--data", help="Labeled dataset ROOT (uses ROOT/train)."),
+    preset: str | None = typer.Option(None, "--preset",
+                                      help="Preset name (see wastegan/gan/presets) or a YAML path "
+                                           "(default wastegan; with --resume the checkpoint's)."),
+    steps: int = typer.Option(..., "--steps", help="Total training steps (a resumed run continues to this)."),
+    out: Path = typer.Option(..., "--out", help="Run folder: checkpoint.pt, config.yaml, samples/, losses.json."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT/checkpoint.pt."),
+    resolution: int | None = typer.Option(None, "--resolution", help="Override model.resolution (power of 2)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of initialisation, data order, latents."),
+    unlabeled: Path | None = typer.Option(None, "--unlabeled",
+                                          help="Extra unlabeled images (ROOT/train/data) for D_rgb."),
+    batch_size: int | None = typer.Option(None, "--batch-size", help="Override train.batch_size."),
+) -> None:
+    """Train a GAN preset on ROOT/train."""
+    from wastegan.config import to_dict
+    from wastegan.gan.config import load_preset
+    from wastegan.gan.perf import reuse_freed_memory
+    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer, TrainingDiverged
+
+    reuse_freed_memory()
+    if steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {steps}")
+    overrides: dict = {}
+    if resolution is not None:
+        overrides["model"] = {"resolution": resolution}
+    if batch_size is not None:
+        overrides["train"] = {"batch_size": batch_size}
+    if resume:
+        trainer = GanTrainer.resume(out, data_root=data, unlabeled_root=unlabeled)
+        if preset is not None or overrides:
+            # Only a config identical to the checkpoint's continues the same run.
+            base = load_preset(preset or trainer.cfg.name, overrides)
+            asked, have = to_dict(base), to_dict(trainer.cfg)
+            changed = sorted(f"{sec}.{k}" for sec, vals in asked.items() if isinstance(vals, dict)
+                             for k, v in vals.items() if have[sec].get(k) != v)
+            if changed or asked["name"] != have["name"]:
+                raise ValueError(f"{out / CHECKPOINT_NAME}: its config differs from the requested one "
+                                 f"({', '.join(changed) or 'preset name'}); resume without changing the config")
+        print(f"resuming {out / CHECKPOINT_NAME} at step {trainer.step}")
+    else:
+        if (out / CHECKPOINT_NAME).exists():
+            raise ValueError(f"{out / CHECKPOINT_NAME} already exists; pass --resume to continue it "
+                             f"or choose another --out")
+        trainer = GanTrainer(load_preset(preset or "wastegan", overrides), data, out, seed=seed,
+                             unlabeled_root=unlabeled)
+    try:
+        summary = trainer.train(steps)
+    except TrainingDiverged as err:
+        fail(str(err), code=3)
+        return
+    print(f"{summary['steps']} steps, {summary['seconds_per_step']:.3f} s/step; {summary['perceptual_note']}")
+    wrote("checkpoint", summary["checkpoint"])
+    wrote("summary", out / "summary.json")
+    wrote("samples", out / "samples")
+
+
+@app.command("generate")
+@user_errors
+def generate(
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="A checkpoint.pt written by `wastegan gan train`."),
+    n: int = typer.Option(..., "--n", help="Number of image/mask pairs."),
+    out: Path = typer.Option(..., "--out", help="Dataset ROOT to write (ROOT/train/{data,sem_seg}, meta.json)."),
+    batch: int = typer.Option(8, "--batch", help="Samples per forward pass."),
+    seed: int = typer.Option(0, "--seed", help="Sample i depends only on (checkpoint, seed, i)."),
+    min_confidence: float | None = typer.Option(None, "--min-confidence",
+                                                help="Mark pixels whose top class probability is below this as 255."),
+    split: str = typer.Option("train", "--split", help="Split folder to write."),
+) -> None:
+    """Generate N synthetic image/mask pairs (resumable, deterministic per seed)."""
+    from wastegan.gan.generate import generate_dataset
+    from wastegan.gan.perf import reuse_freed_memory
+
+    reuse_freed_memory()
+    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split)
+    speed = f", {result['seconds_per_sample']:.3f} s/sample" if result["seconds_per_sample"] else ""
+    print(f"{result['written']} written, {result['skipped']} already there{speed}")
+    wrote("synthetic dataset", result["root"])

@@ -1,0 +1,110 @@
+"""`wastegan gan generate`: exactly N valid pairs, resumable without rewrites, deterministic per seed."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import make_toy_dataset
+from typer.testing import CliRunner
+
+from wastegan.cli.main import app
+from wastegan.data.check import check_dataset
+from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
+from wastegan.gan.config import load_preset
+from wastegan.gan.generate import generate_dataset, load_generator
+from wastegan.gan.train import GanTrainer
+
+torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    root = make_toy_dataset(tmp_path_factory.mktemp("toy"), splits=(("train", 4),))
+    run = tmp_path_factory.mktemp("run")
+    GanTrainer(load_preset("tiny"), root, run, seed=0, progress=False).train(3)
+    return run / "checkpoint.pt"
+
+
+def _pairs(root):
+    return {f.name: (read_image(f.image), read_mask(f.mask)) for f in list_frames(root, "train")}
+
+
+def test_generate_writes_exactly_n_valid_pairs_and_meta(checkpoint, tmp_path):
+    out = tmp_path / "gen"
+    result = generate_dataset(checkpoint, 5, out, batch=2, seed=4, progress=False)
+    assert result["written"] == 5 and result["skipped"] == 0
+    pairs = _pairs(out)
+    assert sorted(pairs) == [f"gan_{i:06d}" for i in range(5)]
+    for image, mask in pairs.values():
+        assert image.shape == (32, 32, 3) and mask.shape == (32, 32)
+        assert set(np.unique(mask)) <= {0, 1, 2, 3, 4}
+    check_dataset(out)  # the project's own validator accepts the result
+    meta = json.loads((out / "meta.json").read_text())
+    gen = meta["generation"]
+    assert gen["seed"] == 4 and gen["checkpoint"] == str(checkpoint.resolve()) and gen["preset"] == "tiny"
+    assert len(gen["checkpoint_sha256"]) == 64 and gen["checkpoint_step"] == 3
+
+
+def test_resume_does_not_rewrite_and_same_seed_gives_same_pairs(checkpoint, tmp_path):
+    out = tmp_path / "gen"
+    generate_dataset(checkpoint, 3, out, batch=2, seed=1, progress=False)
+    first = out / "train" / "data" / "gan_000000.png"
+    stamp = first.stat().st_mtime_ns, first.stat().st_ino
+    (out / "train" / "data" / "gan_000002.png").unlink()  # an interrupted run: one image missing
+    result = generate_dataset(checkpoint, 6, out, batch=4, seed=1, progress=False)
+    assert (result["written"], result["skipped"]) == (4, 2)
+    assert (first.stat().st_mtime_ns, first.stat().st_ino) == stamp
+    again = tmp_path / "again"
+    generate_dataset(checkpoint, 6, again, batch=4, seed=1, progress=False)
+    a, b = _pairs(out), _pairs(again)
+    assert sorted(a) == sorted(b) and len(a) == 6
+    for name in a:
+        assert np.array_equal(a[name][0], b[name][0]) and np.array_equal(a[name][1], b[name][1]), name
+    other = tmp_path / "other"
+    generate_dataset(checkpoint, 2, other, seed=2, progress=False)
+    assert not np.array_equal(_pairs(other)["gan_000000"][0], a["gan_000000"][0])
+
+
+def test_batch_size_does_not_change_samples(checkpoint, tmp_path):
+    generate_dataset(checkpoint, 4, tmp_path / "b1", batch=1, seed=0, progress=False)
+    generate_dataset(checkpoint, 4, tmp_path / "b4", batch=4, seed=0, progress=False)
+    a, b = _pairs(tmp_path / "b1"), _pairs(tmp_path / "b4")
+    for name in a:
+        # Same latents and noise; only float summation order may differ between batch shapes.
+        assert np.abs(a[name][0].astype(int) - b[name][0].astype(int)).max() <= 1
+        assert (a[name][1] == b[name][1]).mean() > 0.99
+
+
+def test_min_confidence_marks_uncertain_pixels_ignore(checkpoint, tmp_path):
+    generate_dataset(checkpoint, 2, tmp_path / "strict", seed=0, min_confidence=1.0, progress=False)
+    for _, mask in _pairs(tmp_path / "strict").values():
+        assert np.all(mask == 255)  # no softmax reaches exactly 1 after 3 steps
+    generate_dataset(checkpoint, 2, tmp_path / "loose", seed=0, min_confidence=0.0, progress=False)
+    plain = tmp_path / "plain"
+    generate_dataset(checkpoint, 2, plain, seed=0, progress=False)
+    for name, (_, mask) in _pairs(tmp_path / "loose").items():
+        assert np.array_equal(mask, _pairs(plain)[name][1])
+
+
+def test_settings_clash_and_bad_input_are_clear_errors(checkpoint, tmp_path):
+    out = tmp_path / "gen"
+    generate_dataset(checkpoint, 1, out, seed=0, progress=False)
+    with pytest.raises(DatasetError, match="seed"):
+        generate_dataset(checkpoint, 2, out, seed=9, progress=False)
+    with pytest.raises(ValueError, match="--n"):
+        generate_dataset(checkpoint, 0, tmp_path / "x", progress=False)
+    bogus = tmp_path / "bogus.pt"
+    bogus.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="bogus.pt"):
+        load_generator(bogus)
+
+
+def test_cli_generate(checkpoint, tmp_path):
+    result = CliRunner().invoke(app, ["gan", "generate", "--checkpoint", str(checkpoint), "--n", "3",
+                                      "--out", str(tmp_path / "gen"), "--batch", "2", "--seed", "5"])
+    assert result.exit_code == 0, result.output
+    assert "3 written" in result.output and len(_pairs(tmp_path / "gen")) == 3
+    missing = CliRunner().invoke(app, ["gan", "generate", "--checkpoint", str(tmp_path / "none.pt"), "--n", "1",
+                                       "--out", str(tmp_path / "g2")])
+    assert missing.exit_code == 2 and "none.pt" in missing.output

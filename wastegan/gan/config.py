@@ -1,0 +1,116 @@
+"""Typed configuration of a GAN run (model, losses, training), loaded from the YAML presets.
+
+A preset only lists what differs from the defaults below; the defaults are the WasteGAN settings of
+the paper (§IV-A and its code's shipped config) at a CPU-sized width and resolution. The resolved
+config is saved in every run folder and checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from wastegan.classes import NUM_CLASSES
+from wastegan.config import from_dict, load_yaml, to_dict
+
+PRESET_DIR = Path(__file__).parent / "presets"
+
+
+@dataclasses.dataclass
+class ModelConfig:
+    resolution: int = 128            # paper: 256; 128 is the CPU default
+    d_latent: int = 512
+    mapping_layers: int = 8
+    mapping_lr_mul: float = 1.0      # the mapping net is slowed by its own lr (train.lr_mapping) instead
+    layers_per_block: int = 3        # 3 = GenXL, 2 = StyleGAN2
+    g_channel_base: int = 4096       # channels at resolution r: min(channel_max, channel_base / r)
+    g_channel_max: int = 256
+    d_channel_base: int = 4096
+    d_channel_max: int = 256
+    num_classes: int = NUM_CLASSES
+    d_output: str = "slog"           # "slog" or "linear"
+    slog_a: float = 2.0
+    style_mixing_prob: float = 0.9
+
+
+@dataclasses.dataclass
+class LossConfig:
+    k: float = 0.5                   # cADV margin
+    alpha: float = 0.8               # unbalanced hinge weight of the fake term
+    rgb_weight: float = 0.5          # weights of D_rgb and D_seg in L_h
+    seg_weight: float = 0.5
+    perceptual_weight: float = 1.0   # L_p (0 disables)
+    sharpness_weight: float = 10.0   # L_s (0 disables)
+    imc_weight: float = 1.0          # L_imc (0 disables)
+    imc_bins: int = 256
+    imc_ema: float = 0.9
+    perceptual_backbone: str = "auto"  # "auto" (VGG16 if on disk, else D features), "vgg16", "discriminator"
+    vgg16_weights: str | None = None
+    seg_stop_image_grad: bool = False  # SemanticGAN: D_seg's gradient does not reach the image branch
+    r1_gamma: float = 0.0
+    diffaugment: str = ""            # e.g. "color,translation,cutout"
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    batch_size: int = 8
+    lr_g: float = 1e-4
+    lr_d: float = 1e-4
+    lr_mapping: float = 1e-6
+    betas: tuple[float, float] = (0.0, 0.99)
+    ema_decay: float = 0.997         # EMA generator used for sampling
+    checkpoint_every: int = 500
+    sample_every: int = 500
+    sample_count: int = 8
+    log_every: int = 10
+
+
+@dataclasses.dataclass
+class GanConfig:
+    name: str = "wastegan"
+    description: str = ""
+    model: ModelConfig = dataclasses.field(default_factory=ModelConfig)
+    loss: LossConfig = dataclasses.field(default_factory=LossConfig)
+    train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+
+    def validate(self) -> GanConfig:
+        m, lo, t = self.model, self.loss, self.train
+        if m.d_output not in ("slog", "linear"):
+            raise ValueError(f"model.d_output must be 'slog' or 'linear', got {m.d_output!r}")
+        if isinstance(m.slog_a, bool) or not isinstance(m.slog_a, (int, float)) or m.slog_a <= 0:
+            raise ValueError(f"model.slog_a must be a positive real number, got {m.slog_a!r}")
+        if not 0.0 <= lo.alpha <= 1.0:
+            raise ValueError(f"loss.alpha must be in [0, 1], got {lo.alpha}")
+        if t.batch_size < 1:
+            raise ValueError(f"train.batch_size must be >= 1, got {t.batch_size}")
+        if len(t.betas) != 2:
+            raise ValueError(f"train.betas must be two numbers, got {t.betas}")
+        return self
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def load_preset(preset: str, overrides: dict[str, dict[str, Any]] | None = None) -> GanConfig:
+    """A preset by name (``wastegan/gan/presets/NAME.yaml``) or by YAML path, with section overrides
+    such as ``{"model": {"resolution": 64}}``."""
+    path = Path(preset)
+    if path.suffix not in (".yaml", ".yml"):
+        path = PRESET_DIR / f"{preset}.yaml"
+        if not path.is_file():
+            raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(preset_names())} or a YAML path")
+    cfg = load_yaml(GanConfig, path)
+    for section, values in (overrides or {}).items():
+        current = getattr(cfg, section)
+        setattr(cfg, section, from_dict(type(current), {**to_dict(current), **values}, f"{path} override {section}"))
+    return cfg.validate()
+
+
+def config_from_dict(data: dict[str, Any], source: str = "checkpoint") -> GanConfig:
+    return from_dict(GanConfig, data, source).validate()
+
+
+__all__ = ["GanConfig", "LossConfig", "ModelConfig", "TrainConfig", "load_preset", "config_from_dict",
+           "preset_names", "to_dict"]

@@ -1,0 +1,108 @@
+"""Synthetic dataset generation with a trained generator (WasteGAN §III-C, "data augmentation").
+
+Writes N image/mask pairs in the project's dataset layout (``ROOT/SPLIT/data``, ``ROOT/SPLIT/sem_seg``)
+with ``meta.json`` recording the checkpoint (path and SHA-256), the seed, the preset and the options.
+Masks are the argmax of the generated class logits; with ``min_confidence`` pixels whose top class
+probability is lower become 255 (ignore). Sample i is named ``gan_{i:06d}`` and is a function of
+(checkpoint, seed, i) alone (see ``sampling.py``), so every sample is written exactly once, an
+interrupted run resumes where it stopped, and the batch size does not change what is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from wastegan import __version__
+from wastegan.classes import CLASS_NAMES
+from wastegan.config import to_dict
+from wastegan.data.layout import DatasetError, frame_is_complete, read_meta, write_frame, write_meta
+from wastegan.gan.config import GanConfig, config_from_dict
+from wastegan.gan.generator import Generator, build_generator
+from wastegan.gan.sampling import render_samples
+from wastegan.gan.train import load_checkpoint
+
+SOURCE = "wastegan-gan"
+
+
+def sample_name(index: int) -> str:
+    return f"gan_{index:06d}"
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def load_generator(checkpoint: str | os.PathLike, ema: bool = True) -> tuple[Generator, GanConfig, dict]:
+    """The (EMA by default) generator of a training checkpoint, in eval mode, plus its config and the
+    checkpoint's bookkeeping (step, seed, preset)."""
+    ckpt = load_checkpoint(checkpoint)
+    cfg = config_from_dict(ckpt["config"], f"{checkpoint}: config")
+    g = build_generator(cfg.model)
+    g.load_state_dict(ckpt["generator_ema" if ema else "generator"])
+    g.eval().requires_grad_(False)
+    info = {"step": ckpt["step"], "seed": ckpt["seed"], "preset": ckpt["preset"]}
+    return g, cfg, info
+
+
+def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLike, batch: int = 8, seed: int = 0,
+                     min_confidence: float | None = None, split: str = "train", progress: bool = True) -> dict:
+    """Write samples 0..n-1 that are not complete yet; returns {written, skipped, root, seconds_per_sample}."""
+    if n < 1:
+        raise ValueError(f"--n must be >= 1, got {n}")
+    if batch < 1:
+        raise ValueError(f"--batch must be >= 1, got {batch}")
+    if min_confidence is not None and not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"--min-confidence must be in [0, 1], got {min_confidence}")
+    out = Path(out)
+    checkpoint = Path(checkpoint)
+    g, cfg, info = load_generator(checkpoint)
+    digest = file_sha256(checkpoint)
+    identity = {"checkpoint_sha256": digest, "seed": seed, "min_confidence": min_confidence, "split": split}
+    meta = read_meta(out)
+    if meta:
+        if meta.get("source") != SOURCE:
+            raise DatasetError(f"{out / 'meta.json'}: not a generated dataset (source {meta.get('source')!r}); "
+                               f"choose an empty --out")
+        clash = {k: (meta.get("generation", {}).get(k), v) for k, v in identity.items()
+                 if meta.get("generation", {}).get(k) != v}
+        if clash:
+            details = ", ".join(f"{k}: existing {a!r} vs requested {b!r}" for k, (a, b) in clash.items())
+            raise DatasetError(f"{out / 'meta.json'}: this folder was generated with other settings ({details}); "
+                               f"resume with the same ones or choose another --out")
+    todo = [i for i in range(n) if not frame_is_complete(out, split, sample_name(i), with_depth=False)]
+    n_total = max(n, int(meta.get("generation", {}).get("n", 0))) if meta else n
+    meta = {
+        "source": SOURCE,
+        "tool_version": __version__,
+        "classes": {str(i): name for i, name in enumerate(CLASS_NAMES)},
+        "ignore_index": 255,
+        "image_size": cfg.model.resolution,
+        "generation": {**identity, "n": n_total, "checkpoint": str(checkpoint.resolve()),
+                       "checkpoint_step": info["step"], "preset": info["preset"], "training_seed": info["seed"],
+                       "generator": "ema", "name_pattern": "gan_{index:06d}"},
+        "config": to_dict(cfg),
+    }
+    write_meta(out, meta)
+    t0 = time.perf_counter()
+    bar = tqdm(total=n, initial=n - len(todo), desc="generate", disable=not progress, dynamic_ncols=True)
+    try:
+        for start in range(0, len(todo), batch):
+            indices = todo[start:start + batch]
+            images, masks = render_samples(g, seed, indices, min_confidence)
+            for i, image, mask in zip(indices, images, masks):
+                write_frame(out, split, sample_name(i), image, mask)
+            bar.update(len(indices))
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - t0
+    return {"written": len(todo), "skipped": n - len(todo), "root": str(out),
+            "seconds_per_sample": elapsed / len(todo) if todo else None}

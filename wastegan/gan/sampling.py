@@ -1,0 +1,59 @@
+"""Deterministic per-sample sampling of a trained generator (used by generation and training previews).
+
+Sample i of seed K draws its latent z and its per-layer noise from its own ``torch.Generator`` seeded
+from (K, i) via ``numpy.random.SeedSequence``, so a sample never depends on which other samples share
+its batch, on the batch size, or on where an interrupted run resumed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from wastegan.classes import IGNORE_INDEX
+from wastegan.gan.generator import Generator
+
+
+def sample_seed(seed: int, index: int) -> int:
+    """A 64-bit seed for sample ``index`` of run ``seed`` (well mixed: neighbours are unrelated)."""
+    if seed < 0 or index < 0:
+        raise ValueError(f"seed and sample index must be >= 0, got seed={seed}, index={index}")
+    words = np.random.SeedSequence([seed, index]).generate_state(2, dtype=np.uint32)
+    return int((int(words[0]) << 32 | int(words[1])) & 0x7FFF_FFFF_FFFF_FFFF)
+
+
+def sample_inputs(generator: Generator, seed: int, indices: list[int], device: str | torch.device = "cpu"
+                  ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """Latents (B, d_latent) and per-layer noise for the given sample indices."""
+    gens = [torch.Generator().manual_seed(sample_seed(seed, i)) for i in indices]
+    z = torch.cat([torch.randn(1, generator.d_latent, generator=g) for g in gens]).to(device)
+    noise = generator.synthesis.make_noise(len(indices), generators=gens, device=device)
+    return z, noise
+
+
+def to_uint8_image(rgb: torch.Tensor) -> np.ndarray:
+    """(B, 3, H, W) generator output in [-1, 1] -> (B, H, W, 3) uint8."""
+    x = ((rgb.clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
+    return x.permute(0, 2, 3, 1).cpu().numpy()
+
+
+def to_label_mask(logits: torch.Tensor, min_confidence: float | None = None) -> np.ndarray:
+    """(B, C, H, W) mask logits -> (B, H, W) uint8 argmax ids; pixels whose top softmax probability is
+    below ``min_confidence`` become 255 (ignore)."""
+    if min_confidence is None:
+        return logits.argmax(1).to(torch.uint8).cpu().numpy()
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_confidence must be in [0, 1], got {min_confidence}")
+    conf, labels = torch.softmax(logits, 1).max(1)
+    labels = labels.to(torch.uint8)
+    labels[conf < min_confidence] = IGNORE_INDEX
+    return labels.cpu().numpy()
+
+
+@torch.inference_mode()
+def render_samples(generator: Generator, seed: int, indices: list[int], min_confidence: float | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Images (B, H, W, 3) uint8 and masks (B, H, W) uint8 for the given sample indices."""
+    z, noise = sample_inputs(generator, seed, indices)
+    rgb, logits = generator(z, mixing_prob=0.0, noise=noise)
+    return to_uint8_image(rgb), to_label_mask(logits, min_confidence)

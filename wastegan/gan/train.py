@@ -1,0 +1,353 @@
+"""WasteGAN training (WasteGAN §III-B and §IV-A): alternate discriminator and generator steps.
+
+Each step:
+  1. draw a real batch (random crops + flips, masks one-hot) and generate x_G = (image, mask) from z
+     (with style mixing);
+  2. D step: D_rgb on images and D_seg on image ⊕ mask, both with cADV (k), optional R1/DiffAugment;
+  3. G step on the same x_G against the updated discriminators:
+         L_G = L_h + w_p L_p + w_s L_s + w_imc L_imc,
+     L_h = w_rgb L_h(D_rgb) + w_seg L_h(D_seg) (unbalanced hinge, alpha); in the SemanticGAN baseline
+     D_seg's gradient does not reach the image branch;
+  4. update the EMA generator used for sampling.
+
+Adam, betas (0, 0.99), lr 1e-4 for the synthesis net and both discriminators, 1e-6 for the mapping
+net. A checkpoint holds everything needed to continue bit-for-bit: models, optimisers, EMA weights,
+L_imc statistics, data order position, RNG states and step. A non-finite loss stops the run before
+the step is applied and leaves the last good checkpoint in place.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from wastegan import __version__
+from wastegan.atomic import torch_save, write_json, write_png
+from wastegan.classes import colorize_mask
+from wastegan.config import save_yaml, to_dict
+from wastegan.gan.augment import diff_augment, parse_policy
+from wastegan.gan.config import GanConfig, config_from_dict
+from wastegan.gan.discriminator import Discriminator
+from wastegan.gan.generator import Generator, build_generator
+from wastegan.gan.losses import (
+    ImageLabelCorrelationLoss,
+    build_perceptual_backbone,
+    cadv_loss,
+    feature_statistics_distance,
+    r1_penalty,
+    sharpness_loss,
+    unbalanced_hinge,
+)
+from wastegan.gan.real_data import RealBatches
+from wastegan.gan.sampling import render_samples
+
+CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN/inf; the offending step was not applied."""
+
+
+def build_discriminators(cfg: GanConfig) -> tuple[Discriminator, Discriminator]:
+    m = cfg.model
+    common = dict(channel_base=m.d_channel_base, channel_max=m.d_channel_max, output=m.d_output, slog_a=m.slog_a)
+    return Discriminator(m.resolution, 3, **common), Discriminator(m.resolution, 3 + m.num_classes, **common)
+
+
+def _set_requires_grad(module: torch.nn.Module, flag: bool) -> None:
+    for p in module.parameters():
+        p.requires_grad_(flag)
+
+
+def rng_state() -> dict:
+    np_state = np.random.get_state()
+    return {"torch": torch.get_rng_state(), "python": random.getstate(),
+            "numpy": [np_state[0], np_state[1].tolist(), int(np_state[2]), int(np_state[3]), float(np_state[4])]}
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate(_as_tuple(state["python"]))
+    name, keys, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((name, np.array(keys, dtype=np.uint32), pos, has_gauss, cached))
+
+
+def _as_tuple(x):
+    return tuple(_as_tuple(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """Read a training checkpoint (tensors and builtins only), checking its format."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unpickling failure means "not our checkpoint"
+        raise ValueError(f"{path}: not a readable WasteGAN checkpoint ({err})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a WasteGAN GAN checkpoint (expected format {CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+class GanTrainer:
+    """Owns the models, optimisers, loss state and run folder of one GAN training run."""
+
+    def __init__(self, cfg: GanConfig, data_root: str | Path, out: str | Path, seed: int = 0,
+                 unlabeled_root: str | Path | None = None, progress: bool = True):
+        self.cfg = cfg.validate()
+        self.out = Path(out)
+        self.seed = seed
+        self.progress = progress
+        self.data_root = str(data_root)
+        self.unlabeled_root = str(unlabeled_root) if unlabeled_root else None
+        m, lo, t = cfg.model, cfg.loss, cfg.train
+        torch.manual_seed(seed)
+        random.seed(seed)
+        np.random.seed(seed % 2**32)
+        self.real = RealBatches(data_root, m.resolution, t.batch_size, m.num_classes, seed, unlabeled_root)
+        self.g: Generator = build_generator(m)
+        self.g_ema: Generator = copy.deepcopy(self.g).eval()
+        _set_requires_grad(self.g_ema, False)
+        self.d_rgb, self.d_seg = build_discriminators(cfg)
+        betas = tuple(t.betas)
+        self.opt_g = torch.optim.Adam([
+            {"params": list(self.g.synthesis.parameters()), "lr": t.lr_g},
+            {"params": list(self.g.mapping.parameters()), "lr": t.lr_mapping},
+        ], betas=betas)
+        self.opt_d_rgb = torch.optim.Adam(self.d_rgb.parameters(), lr=t.lr_d, betas=betas)
+        self.opt_d_seg = torch.optim.Adam(self.d_seg.parameters(), lr=t.lr_d, betas=betas)
+        self.imc = ImageLabelCorrelationLoss(m.num_classes, lo.imc_bins, lo.imc_ema)
+        self.augment = parse_policy(lo.diffaugment)
+        if lo.perceptual_weight > 0:
+            self.perceptual_backbone, self.vgg, self.perceptual_note = build_perceptual_backbone(
+                lo.perceptual_backbone, lo.vgg16_weights)
+        else:
+            self.perceptual_backbone, self.vgg, self.perceptual_note = "none", None, "L_p: off (perceptual_weight 0)"
+        self.step = 0
+        self.history: list[dict] = []
+        self.last_losses: dict[str, float] = {}
+        self.last_checkpoint_step: int | None = None
+
+    # --- checkpointing ------------------------------------------------------------------------------
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / CHECKPOINT_NAME
+
+    def state_dict(self) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "wastegan_version": __version__,
+            "torch_version": str(torch.__version__),
+            "config": to_dict(self.cfg),
+            "preset": self.cfg.name,
+            "seed": self.seed,
+            "step": self.step,
+            "data_root": self.data_root,
+            "unlabeled_root": self.unlabeled_root,
+            "perceptual_backbone": self.perceptual_backbone,
+            "generator": self.g.state_dict(),
+            "generator_ema": self.g_ema.state_dict(),
+            "d_rgb": self.d_rgb.state_dict(),
+            "d_seg": self.d_seg.state_dict(),
+            "opt_g": self.opt_g.state_dict(),
+            "opt_d_rgb": self.opt_d_rgb.state_dict(),
+            "opt_d_seg": self.opt_d_seg.state_dict(),
+            "imc": self.imc.state_dict(),
+            "real_batches": self.real.state_dict(),
+            "rng": rng_state(),
+            "history": self.history,
+        }
+
+    def save_checkpoint(self) -> Path:
+        self.out.mkdir(parents=True, exist_ok=True)
+        torch_save(self.checkpoint_path, self.state_dict())
+        write_json(self.out / "losses.json", {"preset": self.cfg.name, "history": self.history})
+        self.last_checkpoint_step = self.step
+        return self.checkpoint_path
+
+    @classmethod
+    def resume(cls, out: str | Path, data_root: str | Path | None = None, unlabeled_root: str | Path | None = None,
+               progress: bool = True) -> GanTrainer:
+        """Rebuild a trainer from ``OUT/checkpoint.pt`` so that the next step equals the uninterrupted run's."""
+        ckpt = load_checkpoint(Path(out) / CHECKPOINT_NAME)
+        cfg = config_from_dict(ckpt["config"], f"{Path(out) / CHECKPOINT_NAME}: config")
+        trainer = cls(cfg, data_root or ckpt["data_root"], out, ckpt["seed"],
+                      unlabeled_root if unlabeled_root is not None else ckpt["unlabeled_root"], progress)
+        trainer.load_state_dict(ckpt)
+        return trainer
+
+    def load_state_dict(self, ckpt: dict) -> None:
+        self.g.load_state_dict(ckpt["generator"])
+        self.g_ema.load_state_dict(ckpt["generator_ema"])
+        self.d_rgb.load_state_dict(ckpt["d_rgb"])
+        self.d_seg.load_state_dict(ckpt["d_seg"])
+        self.opt_g.load_state_dict(ckpt["opt_g"])
+        self.opt_d_rgb.load_state_dict(ckpt["opt_d_rgb"])
+        self.opt_d_seg.load_state_dict(ckpt["opt_d_seg"])
+        self.imc.load_state_dict(ckpt["imc"])
+        self.real.load_state_dict(ckpt["real_batches"])
+        self.step = int(ckpt["step"])
+        self.history = list(ckpt["history"])
+        self.last_checkpoint_step = self.step
+        set_rng_state(ckpt["rng"])
+
+    # --- one step -----------------------------------------------------------------------------------
+
+    def _d_input(self, x: torch.Tensor) -> torch.Tensor:
+        return diff_augment(x, self.augment) if self.augment else x
+
+    def _check_finite(self, losses: dict[str, torch.Tensor], phase: str) -> None:
+        bad = {k: float(v.detach()) for k, v in losses.items() if not math.isfinite(float(v.detach()))}
+        if bad:
+            where = (f"{self.checkpoint_path} (step {self.last_checkpoint_step})" if self.last_checkpoint_step
+                     is not None else "none written yet")
+            raise TrainingDiverged(
+                f"non-finite loss in the {phase} step at step {self.step + 1}: "
+                + ", ".join(f"{k}={v}" for k, v in bad.items())
+                + f"; the step was not applied and training stopped. Last good checkpoint: {where}")
+
+    def train_step(self) -> dict[str, float]:
+        cfg, lo = self.cfg, self.cfg.loss
+        real = self.real.next()
+        real_img, real_onehot = real["image"], real["onehot"]  # (B, 3, R, R) in [-1, 1], (B, C, R, R)
+        z = torch.randn(real_img.shape[0], cfg.model.d_latent)
+        fake_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
+        fake_probs = torch.softmax(fake_logits, dim=1)
+
+        # 1) discriminators, on the detached fake batch
+        _set_requires_grad(self.d_rgb, True)
+        _set_requires_grad(self.d_seg, True)
+        real_rgb_in = torch.cat([real_img, real["unlabeled"]]) if "unlabeled" in real else real_img
+        real_seg_in = torch.cat([real_img, real_onehot], dim=1)
+        if lo.r1_gamma > 0:
+            real_rgb_in = real_rgb_in.detach().requires_grad_(True)
+            real_seg_in = real_seg_in.detach().requires_grad_(True)
+        d_real_rgb = self.d_rgb(self._d_input(real_rgb_in))
+        d_fake_rgb = self.d_rgb(self._d_input(fake_img.detach()))
+        d_real_seg = self.d_seg(self._d_input(real_seg_in))
+        d_fake_seg = self.d_seg(self._d_input(torch.cat([fake_img, fake_probs], dim=1).detach()))
+        rgb_real_term, rgb_fake_term = cadv_loss(d_real_rgb, d_fake_rgb, lo.k)
+        seg_real_term, seg_fake_term = cadv_loss(d_real_seg, d_fake_seg, lo.k)
+        loss_d_rgb = rgb_real_term + rgb_fake_term
+        loss_d_seg = seg_real_term + seg_fake_term
+        if lo.r1_gamma > 0:
+            loss_d_rgb = loss_d_rgb + 0.5 * lo.r1_gamma * r1_penalty(d_real_rgb, real_rgb_in)
+            loss_d_seg = loss_d_seg + 0.5 * lo.r1_gamma * r1_penalty(d_real_seg, real_seg_in)
+        self._check_finite({"d_rgb": loss_d_rgb, "d_seg": loss_d_seg}, "discriminator")
+        self.opt_d_rgb.zero_grad(set_to_none=True)
+        self.opt_d_seg.zero_grad(set_to_none=True)
+        (loss_d_rgb + loss_d_seg).backward()
+        self.opt_d_rgb.step()
+        self.opt_d_seg.step()
+
+        # 2) generator, against the updated discriminators
+        _set_requires_grad(self.d_rgb, False)
+        _set_requires_grad(self.d_seg, False)
+        want_features = self.perceptual_backbone == "discriminator"
+        g_fake_rgb, fake_features = self.d_rgb(self._d_input(fake_img), return_features=True)
+        seg_image = fake_img.detach() if lo.seg_stop_image_grad else fake_img
+        g_fake_seg = self.d_seg(self._d_input(torch.cat([seg_image, fake_probs], dim=1)))
+        with torch.no_grad():
+            g_real_rgb, real_features = self.d_rgb(self._d_input(real_img), return_features=True)
+            g_real_seg = self.d_seg(self._d_input(torch.cat([real_img, real_onehot], dim=1)))
+        loss_h = (lo.rgb_weight * unbalanced_hinge(g_fake_rgb, g_real_rgb, lo.alpha)
+                  + lo.seg_weight * unbalanced_hinge(g_fake_seg, g_real_seg, lo.alpha))
+        fake01, real01 = (fake_img + 1.0) * 0.5, (real_img + 1.0) * 0.5
+        terms = {"g_h": loss_h}
+        loss_g = loss_h
+        if lo.perceptual_weight > 0:
+            if want_features:
+                loss_p = feature_statistics_distance(fake_features, real_features)
+            else:
+                with torch.no_grad():
+                    real_vgg = self.vgg(real01)
+                loss_p = feature_statistics_distance(self.vgg(fake01), real_vgg)
+            terms["g_p"] = loss_p
+            loss_g = loss_g + lo.perceptual_weight * loss_p
+        if lo.sharpness_weight > 0:
+            loss_s = sharpness_loss(fake01, real01)
+            terms["g_s"] = loss_s
+            loss_g = loss_g + lo.sharpness_weight * loss_s
+        if lo.imc_weight > 0:
+            loss_imc = self.imc(fake01, fake_probs, real01, real_onehot)
+            terms["g_imc"] = loss_imc
+            loss_g = loss_g + lo.imc_weight * loss_imc
+        terms["g"] = loss_g
+        self._check_finite(terms, "generator")
+        self.opt_g.zero_grad(set_to_none=True)
+        loss_g.backward()
+        self.opt_g.step()
+        self._update_ema()
+        self.step += 1
+
+        losses = {"d_rgb": loss_d_rgb, "d_seg": loss_d_seg, **terms,
+                  "D_rgb_real": d_real_rgb.mean(), "D_rgb_fake": d_fake_rgb.mean(),
+                  "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean()}
+        self.last_losses = {k: float(v.detach()) for k, v in losses.items()}
+        return self.last_losses
+
+    @torch.no_grad()
+    def _update_ema(self) -> None:
+        decay = self.cfg.train.ema_decay
+        for p_ema, p in zip(self.g_ema.parameters(), self.g.parameters()):
+            p_ema.lerp_(p, 1.0 - decay)
+        for b_ema, b in zip(self.g_ema.buffers(), self.g.buffers()):
+            b_ema.copy_(b)
+
+    # --- the loop -----------------------------------------------------------------------------------
+
+    def write_sample_grid(self) -> Path:
+        """PNG grid from the EMA generator with fixed latents: images on top, coloured masks below."""
+        n = self.cfg.train.sample_count
+        images, masks = render_samples(self.g_ema, self.seed, list(range(n)))
+        top = np.concatenate(list(images), axis=1)
+        bottom = np.concatenate([colorize_mask(m) for m in masks], axis=1)
+        path = self.out / "samples" / f"step_{self.step:07d}.png"
+        write_png(path, np.concatenate([top, bottom], axis=0))
+        return path
+
+    def train(self, steps: int) -> dict:
+        """Train until ``self.step == steps`` (the total, so a resumed run continues to the same end)."""
+        if steps < self.step:
+            raise ValueError(f"--steps {steps} is below the checkpoint's step {self.step}")
+        t = self.cfg.train
+        self.out.mkdir(parents=True, exist_ok=True)
+        save_yaml(self.cfg, self.out / "config.yaml")
+        print(self.perceptual_note, file=sys.stderr)
+        self.g.train()
+        start, t0 = self.step, time.perf_counter()
+        bar = tqdm(total=steps, initial=self.step, desc=f"gan {self.cfg.name}", disable=not self.progress,
+                   dynamic_ncols=True)
+        try:
+            while self.step < steps:
+                losses = self.train_step()
+                bar.update(1)
+                bar.set_postfix({k: f"{losses[k]:.3f}" for k in ("d_rgb", "d_seg", "g") if k in losses})
+                if self.step % t.log_every == 0 or self.step == steps:
+                    self.history.append({"step": self.step, **losses})
+                if self.step % t.sample_every == 0 or self.step == steps:
+                    self.write_sample_grid()
+                if self.step % t.checkpoint_every == 0 or self.step == steps:
+                    self.save_checkpoint()
+        finally:
+            bar.close()
+        elapsed = time.perf_counter() - t0
+        summary = {
+            "preset": self.cfg.name, "steps": self.step, "steps_this_run": self.step - start,
+            "seconds_per_step": elapsed / max(1, self.step - start), "checkpoint": str(self.checkpoint_path),
+            "perceptual_backbone": self.perceptual_backbone, "perceptual_note": self.perceptual_note,
+            "final_losses": self.last_losses, "seed": self.seed, "data_root": self.data_root,
+        }
+        write_json(self.out / "summary.json", summary)
+        return summary
