@@ -2,7 +2,8 @@
 
 Public API (used by the dataset renderer and the robot cell)::
 
-    LightSpec(direction_W, intensity, color, frame="world")        one directional light
+    LightSpec(direction_W, intensity, color, frame="world", kind="directional", position=(0, 0, 0))
+                                                                    one directional (or point) light
     top_down_pose(target_W, height, roll=0, pitch=0, yaw=0) -> 4x4  X_WC looking straight down at target_W
     add_vtk_renderer(scene_graph, lights, clear_color=..., shadows=True, name=RENDERER) -> name
     add_rgbd_sensor(builder, scene_graph, camera, near=0.05, far=4.0, renderer=RENDERER,
@@ -43,12 +44,25 @@ RENDERER = "wastegan_vtk"
 R_WC_TOP_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
 
 
+LIGHT_KINDS = ("directional", "point")
+
+
 @dataclasses.dataclass(frozen=True)
 class LightSpec:
     direction: tuple[float, float, float]  # direction the light travels (towards the scene), in `frame`
     intensity: float = 1.0
     color: tuple[float, float, float] = (1.0, 1.0, 1.0)  # linear RGB in [0, 1]
     frame: str = "world"  # "world" or "camera" (a headlight moves with the camera)
+    # "directional" (parallel rays along `direction`; casts shadows when shadows are on) or "point"
+    # (rays from `position` in `frame`, no attenuation; VTK point lights cast no shadows)
+    kind: str = "directional"
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # of a point light, in `frame` (m)
+
+    def __post_init__(self):
+        if self.kind not in LIGHT_KINDS:
+            raise ValueError(f"light kind must be one of {', '.join(LIGHT_KINDS)}, got {self.kind!r}")
+        if self.frame not in ("world", "camera"):
+            raise ValueError(f"light frame must be 'world' or 'camera', got {self.frame!r}")
 
 
 def top_down_pose(target_W, height: float, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0) -> np.ndarray:
@@ -69,11 +83,35 @@ def renderer_params(lights: list[LightSpec], clear_color=(0.0, 0.0, 0.0), shadow
     params.lights = [
         LightParameter(type="directional", color=Rgba(*light.color, 1.0), intensity=float(light.intensity),
                        direction=np.asarray(light.direction, float), frame=light.frame)
+        if light.kind == "directional" else
+        LightParameter(type="point", color=Rgba(*light.color, 1.0), intensity=float(light.intensity),
+                       position=np.asarray(light.position, float), frame=light.frame,
+                       attenuation_values=np.array([1.0, 0.0, 0.0]))
         for light in lights
     ]
     params.cast_shadows = bool(shadows)
     params.shadow_map_size = int(shadow_map_size)
     return params
+
+
+def preload_llvm_users() -> None:
+    """Import triton (PyTorch's compiler, pulled in by torchvision/timm) before the first VTK engine.
+
+    RenderEngineVtk's software OpenGL loads an LLVM; triton's own LLVM loaded *afterwards* crashes the
+    process (segmentation fault on ``import triton``), which happens whenever a process renders first
+    and loads a segmenter later (batch workers, the test suite). Loaded first, the two coexist.
+    No-op when triton is not installed.
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+def make_vtk_engine(params):
+    """``MakeRenderEngineVtk`` after ``preload_llvm_users`` (every VTK engine is made here)."""
+    preload_llvm_users()
+    return MakeRenderEngineVtk(params)
 
 
 def add_vtk_renderer(scene_graph, lights: list[LightSpec], clear_color=(0.0, 0.0, 0.0), shadows: bool = True,
@@ -82,7 +120,7 @@ def add_vtk_renderer(scene_graph, lights: list[LightSpec], clear_color=(0.0, 0.0
     every perception geometry is loaded into it)."""
     if scene_graph.HasRenderer(name):
         raise ValueError(f"scene graph already has a renderer named {name!r}")
-    scene_graph.AddRenderer(name, MakeRenderEngineVtk(renderer_params(lights, clear_color, shadows)))
+    scene_graph.AddRenderer(name, make_vtk_engine(renderer_params(lights, clear_color, shadows)))
     return name
 
 

@@ -1,19 +1,25 @@
 """Render a ZeroWaste-like labeled RGB-D dataset with Drake (``wastegan data render``).
 
-    render_dataset(domain, split, n, seed, out, width=640, height=480) -> {"rendered", "skipped", "root"}
+    render_dataset(domain, split, n, seed, out, width=640, height=480) -> {"rendered", "skipped", "root", ...}
 
 For frame i of a split: seed_i = SeedSequence([seed, crc32(split), i]) -> ``scene.sample_scene``
--> ``scene.build_world`` (SAP plant + VTK renderer + RgbdSensor) -> ``scene.settle`` -> render colour,
-depth and labels -> ``wastegan.data.layout.write_frame`` (RGB PNG, class-id mask PNG, uint16 mm
-depth PNG with 0 = no return). The same (domain, seed, split, i, size) always gives the same frame,
-whatever was rendered before it, so a run can stop anywhere and resume: frames whose files are all
-present are skipped. Beside each frame, ``SPLIT/scenes/NAME.json`` records the sampled scene
-(object classes, mesh seeds, initial poses, lights, the jittered camera) and how the settle ended.
+-> ``scene.build_physics`` (collision-only SAP plant) -> ``scene.settle`` -> the settled poses are
+drawn by a ``render_session.FrameRenderer`` that lives for the whole run (colour, depth, labels)
+-> ``wastegan.data.layout.write_frame`` (RGB PNG, class-id mask PNG, uint16 mm depth PNG with
+0 = no return). The same (domain, seed, split, i, size) always gives the same frame, whatever was
+rendered before it (the renderer keeps no geometry of one frame into the next), so a run can stop
+anywhere and resume: frames whose files are all present are skipped. Beside each frame,
+``SPLIT/scenes/NAME.json`` records the sampled scene (object classes, mesh seeds, initial poses,
+lights, the jittered camera) and how the settle ended.
 
 ``ROOT/meta.json`` holds the class names/ids, the nominal camera (intrinsics + pose; per-frame
-jitter is in the scene files), the domain preset values, the seeds and the tool version. Resuming
-with settings that contradict it (another domain, seed or image size for the same split) is an
-error naming meta.json, so a dataset never mixes frames of different recipes silently.
+jitter is in the scene files), the domain preset values, the seeds, the tool version and the
+render version. Resuming with settings that contradict it (another domain, seed or image size for
+the same split, or a split rendered by another render version) is an error naming meta.json, so a
+dataset never mixes frames of different recipes silently.
+
+The summary also carries the median wall and CPU seconds per stage (``STAGES``) of the frames
+this call rendered.
 """
 
 from __future__ import annotations
@@ -30,13 +36,25 @@ import wastegan
 from drake_systems.mesh_cache import MeshCache
 from drake_systems.objects import GENERATORS
 from drake_systems.presets import DomainPreset, load_preset
-from drake_systems.scene import SURFACE_VERSION, SceneSpec, build_world, nominal_camera, sample_scene, settle
+from drake_systems.render_session import FrameRenderer
+from drake_systems.scene import (
+    SURFACE_VERSION,
+    SceneSpec,
+    build_physics,
+    labels_to_classes,
+    nominal_camera,
+    sample_scene,
+    settle,
+)
 from wastegan.atomic import write_json
 from wastegan.classes import CLASS_NAMES, IGNORE_INDEX
 from wastegan.config import to_dict
 from wastegan.data.layout import SPLITS, frame_is_complete, read_meta, split_dir, write_frame, write_meta
 
 META_FORMAT = 1
+# Bumped whenever the same scene renders to other pixels. 2: camera headlight is a point light
+# (no shadow pass), images come from a persistent RenderEngineVtk (render_session.FrameRenderer).
+RENDER_VERSION = 2
 
 
 def frame_seed(seed: int, split: str, index: int) -> int:
@@ -49,18 +67,43 @@ def frame_name(index: int) -> str:
     return f"{index:06d}"
 
 
-def render_frame(spec: SceneSpec, cache: MeshCache | None = None) -> dict:
-    """Settle and render one scene: {"rgb", "depth", "mask", "settle", "timing": {build, settle, render}}."""
-    t0 = time.perf_counter()
-    world = build_world(spec, cache)
+class _Clock:
+    """Wall (perf_counter) and CPU (process_time: all threads of this process, so the renderer's
+    rasteriser threads count too) seconds since the last ``lap``."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def lap(self) -> tuple[float, float]:
+        wall, cpu = time.perf_counter(), time.process_time()
+        lap = (wall - self.wall, cpu - self.cpu)
+        self.wall, self.cpu = wall, cpu
+        return lap
+
+
+def render_frame(spec: SceneSpec, cache: MeshCache | None = None, renderer: FrameRenderer | None = None) -> dict:
+    """Settle and render one scene: {"rgb", "depth", "mask", "settle", "timing", "cpu"}; timing and
+    cpu hold wall and CPU seconds of build (physics diagram), settle and render.
+
+    Physics runs in a collision-only plant (``scene.build_physics``); the settled poses are drawn by
+    ``renderer`` (a ``FrameRenderer`` kept across frames; a new one when None). The frame equals
+    what ``scene.build_world`` renders for the same scene (depth and labels exactly, colour to
+    within shadow-map sampling at a few pixels)."""
+    cache = cache or MeshCache()
+    renderer = renderer or FrameRenderer(cache)
+    clock = _Clock()
+    world = build_physics(spec, cache)
     simulator = world.simulator()
-    t1 = time.perf_counter()
+    build = clock.lap()
     result = settle(simulator, world.plant, world.handles, spec.settle)
-    t2 = time.perf_counter()
-    rgb, depth, mask = world.render(simulator.get_context())
-    t3 = time.perf_counter()
+    poses = world.object_poses(simulator.get_context())
+    settled = clock.lap()
+    rgb, depth, label = renderer.render(spec, poses)
+    mask = labels_to_classes(label, world.handles)
+    rendered = clock.lap()
+    stages = {"build": build, "settle": settled, "render": rendered}
     return {"rgb": rgb, "depth": depth, "mask": mask, "settle": result,
-            "timing": {"build": t1 - t0, "settle": t2 - t1, "render": t3 - t2}}
+            "timing": {k: v[0] for k, v in stages.items()}, "cpu": {k: v[1] for k, v in stages.items()}}
 
 
 def build_meta(preset: DomainPreset, split: str, seed: int, n: int, width: int, height: int) -> dict:
@@ -78,12 +121,15 @@ def build_meta(preset: DomainPreset, split: str, seed: int, n: int, width: int, 
         "preset": to_dict(preset),
         "generators": {CLASS_NAMES[k]: {"module": m.__name__, "version": m.VERSION} for k, m in GENERATORS.items()},
         "surface_version": SURFACE_VERSION,
-        "splits": {split: {"seed": seed, "n": n, "width": width, "height": height, "domain": preset.name}},
+        "render_version": RENDER_VERSION,
+        "splits": {split: {"seed": seed, "n": n, "width": width, "height": height, "domain": preset.name,
+                           "render_version": RENDER_VERSION}},
     }
 
 
-def _merge_meta(root: Path, meta: dict, split: str) -> dict:
-    """Existing meta.json + this split's entry; raises ValueError on contradicting settings."""
+def _merge_meta(root: Path, meta: dict, split: str, renders: bool = True) -> dict:
+    """Existing meta.json + this split's entry; raises ValueError on contradicting settings.
+    ``renders``: this run adds frames (a split of another render version may only be left as is)."""
     old = read_meta(root)
     if not old:
         return meta
@@ -95,10 +141,18 @@ def _merge_meta(root: Path, meta: dict, split: str) -> dict:
             if previous.get(key) != entry[key]:
                 raise ValueError(f"{path}: split {split!r} was rendered with {key}={previous.get(key)!r}, "
                                  f"this run asks for {key}={entry[key]!r}; use another --out or the same settings")
+        old_version = int(previous.get("render_version", 1))
+        if old_version != entry["render_version"] and not renders:
+            entry["render_version"] = old_version  # nothing new is drawn: the split stays what it was
+        elif old_version != entry["render_version"]:
+            raise ValueError(f"{path}: split {split!r} was rendered by render version {old_version}, this tool "
+                             f"renders version {entry['render_version']} (other pixels for the same scenes); "
+                             f"render into another --out so the split does not mix both")
         entry["n"] = max(int(previous.get("n", 0)), entry["n"])
     merged = dict(old)
     merged.setdefault("splits", {})[split] = entry
     merged["tool"] = meta["tool"]
+    merged["render_version"] = meta["render_version"]
     return merged
 
 
@@ -114,30 +168,48 @@ def render_dataset(domain: str, split: str, n: int, seed: int, out: str | os.Pat
     preset = load_preset(domain)
     root = Path(out)
     cache = cache or MeshCache()
-    meta = _merge_meta(root, build_meta(preset, split, seed, n, width, height), split)
+    missing = [i for i in range(n) if not frame_is_complete(root, split, frame_name(i), with_depth=True)]
+    meta = _merge_meta(root, build_meta(preset, split, seed, n, width, height), split, renders=bool(missing))
     root.mkdir(parents=True, exist_ok=True)
     write_meta(root, meta)
 
     rendered = skipped = 0
     timings: list[dict] = []
-    scenes_dir = split_dir(root, split) / "scenes"
+    renderer = FrameRenderer(cache)  # one render engine set for the whole run
     for index in tqdm(range(n), desc=f"render {preset.name}/{split}", unit="frame", disable=not progress):
         name = frame_name(index)
         if frame_is_complete(root, split, name, with_depth=True):
             skipped += 1
             continue
-        spec = sample_scene(preset, frame_seed(seed, split, index), width=width, height=height, cache=cache)
-        frame = render_frame(spec, cache)
-        t0 = time.perf_counter()
-        record = spec.to_dict()
-        record["settle_result"] = to_dict(frame["settle"])
-        record["frame"] = {"split": split, "index": index, "seed": seed}
-        write_json(scenes_dir / f"{name}.json", record)
-        write_frame(root, split, name, frame["rgb"], frame["mask"], frame["depth"])
-        frame["timing"]["write"] = time.perf_counter() - t0
-        timings.append(frame["timing"])
+        timings.append(produce_frame(preset, split, seed, index, root, width, height, cache, renderer))
         rendered += 1
     summary = {"rendered": rendered, "skipped": skipped, "root": root}
     if timings:
-        summary["median_seconds"] = {k: float(np.median([t[k] for t in timings])) for k in timings[0]}
+        summary["median_seconds"] = {k: float(np.median([t["wall"][k] for t in timings])) for k in STAGES}
+        summary["median_cpu_seconds"] = {k: float(np.median([t["cpu"][k] for t in timings])) for k in STAGES}
     return summary
+
+
+STAGES = ("sample", "build", "settle", "render", "write", "total")
+
+
+def produce_frame(preset: DomainPreset, split: str, seed: int, index: int, root: Path, width: int, height: int,
+                  cache: MeshCache, renderer: FrameRenderer) -> dict:
+    """Sample, settle, render and write frame ``index`` of ``split``; returns its wall and CPU
+    seconds per stage ({"wall": {...}, "cpu": {...}, "objects", "settle"}), see ``STAGES``."""
+    name = frame_name(index)
+    clock = _Clock()
+    spec = sample_scene(preset, frame_seed(seed, split, index), width=width, height=height, cache=cache)
+    sample = clock.lap()
+    frame = render_frame(spec, cache, renderer)
+    clock.lap()
+    record = spec.to_dict()
+    record["settle_result"] = to_dict(frame["settle"])
+    record["frame"] = {"split": split, "index": index, "seed": seed, "render_version": RENDER_VERSION}
+    write_json(split_dir(root, split) / "scenes" / f"{name}.json", record)
+    write_frame(root, split, name, frame["rgb"], frame["mask"], frame["depth"])
+    write = clock.lap()
+    wall = {"sample": sample[0], **frame["timing"], "write": write[0]}
+    cpu = {"sample": sample[1], **frame["cpu"], "write": write[1]}
+    wall["total"], cpu["total"] = sum(wall.values()), sum(cpu.values())
+    return {"wall": wall, "cpu": cpu, "objects": len(spec.objects), "settle": frame["settle"]}

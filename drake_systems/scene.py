@@ -17,7 +17,11 @@ Public API (the dataset renderer and the robot cell both use it)::
         Advances a Simulator until every scene object is at rest (or settle.max_time).
     mask = labels_to_classes(label_image, handles)     int16 render labels -> uint8 ZeroWaste ids
     world = build_world(spec, cache=None)               plant + scene graph + VTK renderer + RgbdSensor
-                                                         (what the dataset renderer uses per frame)
+    physics = build_physics(spec, cache=None)           collision-only plant + scene graph (what the
+                                                         dataset renderer settles in; its frames are drawn
+                                                         by drake_systems.render_session.FrameRenderer)
+    surface_visuals(surface, cache) / object_visual(i, obj)   the scene's visual geometry (VisualGeometry),
+                                                         one description for both registration paths
 
 Labels: every visual geometry carries its own RenderLabel (PerceptionProperties ("label", "id")):
 the surface and bin walls ``SURFACE_LABEL`` (class 0), object i ``OBJECT_LABEL_BASE + i`` (its class;
@@ -25,6 +29,9 @@ paper is class 0 too). The labels start at 10000 so they never collide with the 
 labels a MultibodyPlant gives a robot's geometry. Pixels whose label is not in the scene — nothing
 hit (``RenderLabel.kEmpty``) or a robot link — map to 255 (ignore): they show no waste and no belt,
 so they should neither reward nor penalise a segmenter.
+
+Lights: ``sample_lights`` draws the preset's directional world lights and a headlight, a point
+light at the lens (VTK point lights cast no shadows, so it costs no shadow pass).
 
 Contact: discrete SAP plant (time step 0.002 s), point contact, a HalfSpace floor at the surface
 height (a Box floor lets objects sink and tilt under point contact). Objects are dropped a few
@@ -82,6 +89,7 @@ SURFACE_VERSION = 1
 # Coulomb friction (static, dynamic) per class: paper/cardboard grip, plastics and metal slide more.
 FRICTION = {0: (0.6, 0.5), 1: (0.4, 0.3), 2: (0.6, 0.5), 3: (0.35, 0.3), 4: (0.5, 0.4)}
 SURFACE_FRICTION = (0.7, 0.6)
+CLEAR_COLOR = (0.05, 0.05, 0.05)  # background of the rendered images where no geometry is hit
 
 
 # ----------------------------------------------------------------------------------------------- spec
@@ -135,7 +143,8 @@ class SceneSpec:
             domain=str(data["domain"]), seed=int(data["seed"]),
             surface=from_dict(SurfaceSpec, {k: tuple(v) if isinstance(v, list) else v
                                             for k, v in data["surface"].items()}, "scene.surface"),
-            lights=[LightSpec(tuple(d["direction"]), float(d["intensity"]), tuple(d["color"]), d["frame"])
+            lights=[LightSpec(tuple(d["direction"]), float(d["intensity"]), tuple(d["color"]), d["frame"],
+                              str(d.get("kind", "directional")), tuple(d.get("position", (0.0, 0.0, 0.0))))
                     for d in data["lights"]],
             camera=PinholeCamera.from_dict(data["camera"]), near=float(data["near"]), far=float(data["far"]),
             objects=[ObjectSpec(int(o["class_id"]), int(o["mesh_seed"]), tuple(o["position"]), tuple(o["rpy"]))
@@ -174,7 +183,11 @@ def sample_lights(rng: np.random.Generator, preset: DomainPreset) -> list[LightS
         color = np.array([1.0 + warmth, 1.0, 1.0 - warmth])
         lights.append(LightSpec(tuple(direction.tolist()), _uniform(rng, cfg.intensity),
                                 tuple((color / color.max()).tolist()), "world"))
-    lights.append(LightSpec((0.0, 0.0, 1.0), _uniform(rng, cfg.camera_light), (1.0, 1.0, 1.0), "camera"))
+    # The headlight is a point light at the lens: it lights what the camera sees like a ring light and,
+    # as VTK point lights cast no shadows, it adds no shadow pass (a directional headlight's shadow
+    # map doubled the colour render time and only drew self-shadowing speckles on flat sheets).
+    lights.append(LightSpec((0.0, 0.0, 1.0), _uniform(rng, cfg.camera_light), (1.0, 1.0, 1.0), "camera",
+                            kind="point", position=(0.0, 0.0, 0.0)))
     return lights
 
 
@@ -198,24 +211,43 @@ def nominal_camera(domain: str | DomainPreset, width: int = 640, height: int = 4
                                   top_down_pose(target, preset.camera.height))
 
 
-def hull_surface_points(obj: WasteObject, spacing: float = 0.003) -> np.ndarray:
-    """Points covering the surface of ``obj``'s convex parts about every ``spacing`` metres (in B),
-    drawn with a fixed seed so placement stays deterministic."""
-    key = str(obj.folder)
-    if key not in _SURFACE_POINTS:
-        import trimesh
+def _sample_hull_surface(obj: WasteObject, spacing: float) -> np.ndarray:
+    import trimesh
 
-        points = []
-        for path in obj.collision_paths:
-            part = trimesh.load(path, force="mesh", process=False)
-            count = int(np.clip(part.area / spacing**2, 200, 20000))
-            sample, _ = trimesh.sample.sample_surface(part, count, seed=0)
-            points += [np.asarray(part.vertices), sample]
-        _SURFACE_POINTS[key] = np.concatenate(points)
+    points = []
+    for path in obj.collision_paths:
+        part = trimesh.load(path, force="mesh", process=False)
+        count = int(np.clip(part.area / spacing**2, 200, 20000))
+        sample, _ = trimesh.sample.sample_surface(part, count, seed=0)
+        points += [np.asarray(part.vertices), sample]
+    return np.concatenate(points)
+
+
+def hull_surface_points(obj: WasteObject, spacing: float = 0.003, cache: MeshCache | None = None) -> np.ndarray:
+    """Points covering the surface of ``obj``'s convex parts about every ``spacing`` metres (in B),
+    drawn with a fixed seed so placement stays deterministic.
+
+    Kept in memory per object and, when ``cache`` is given, on disk beside the mesh cache entries
+    (``surface_points/<object key>/s<spacing in um>``), so a new process does not re-sample them.
+    The stored array is the sampled one bit for bit (``.npy``), so placement does not depend on
+    whether the points came from the disk."""
+    key = (str(obj.folder), float(spacing))
+    if key not in _SURFACE_POINTS:
+        if cache is None:
+            _SURFACE_POINTS[key] = _sample_hull_surface(obj, spacing)
+        else:
+            entry = f"surface_points/{obj.folder.relative_to(cache.root).as_posix()}/s{int(round(spacing * 1e6))}" \
+                if obj.folder.is_relative_to(cache.root) else None
+            if entry is None:
+                _SURFACE_POINTS[key] = _sample_hull_surface(obj, spacing)
+            else:
+                folder = cache.get_or_build(entry, lambda tmp: np.save(tmp / "points.npy",
+                                                                       _sample_hull_surface(obj, spacing)))
+                _SURFACE_POINTS[key] = np.load(folder / "points.npy")
     return _SURFACE_POINTS[key]
 
 
-_SURFACE_POINTS: dict[str, np.ndarray] = {}
+_SURFACE_POINTS: dict[tuple[str, float], np.ndarray] = {}
 
 
 class _HeightMap:
@@ -232,15 +264,16 @@ class _HeightMap:
         self.shape = tuple(np.ceil((np.asarray(size, float) + 2 * margin) / cell).astype(int))  # (nx, ny)
         self.z = np.zeros(self.shape[0] * self.shape[1], np.float64)  # flat, index = ix * ny + iy
 
-    def cells(self, p_W: np.ndarray) -> np.ndarray:
-        ij = np.floor((p_W[:, :2] - self.origin) / self.cell).astype(np.int64)
-        ij = np.clip(ij, 0, np.array(self.shape) - 1)
+    def cells(self, xy_W: np.ndarray) -> np.ndarray:
+        """Flat cell index of each (N, 2) world point."""
+        ij = np.floor((xy_W - self.origin) / self.cell).astype(np.int64)
+        np.clip(ij, 0, np.array(self.shape) - 1, out=ij)
         return ij[:, 0] * self.shape[1] + ij[:, 1]
 
     def rest_height(self, p: np.ndarray, xy: np.ndarray, gap: float) -> tuple[float, np.ndarray]:
         """z of the body origin above the surface so the object (points ``p`` rotated into W, relative
         to the origin) clears the clutter by ``gap``: max over points of (map height - point height)."""
-        cells = self.cells(p + np.array([xy[0], xy[1], 0.0]))
+        cells = self.cells(p[:, :2] + np.asarray(xy, float)[:2])
         return float(np.max(self.z[cells] - p[:, 2])) + gap, cells
 
     def commit(self, p: np.ndarray, cells: np.ndarray, z_origin: float) -> None:
@@ -296,7 +329,7 @@ def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] 
         half = np.asarray(area.size) / 2
         if inner and class_id != BACKGROUND:
             half = half * area.inner_fraction
-        points = hull_surface_points(obj)
+        points = hull_surface_points(obj, cache=cache)
         best = None
         for _ in range(cfg.candidates):  # the lowest of a few random spots: clutter spreads, no towers
             rpy = (float(rng.uniform(-tilt, tilt)), float(rng.uniform(-tilt, tilt)), float(rng.uniform(-np.pi, np.pi)))
@@ -403,17 +436,62 @@ def labels_to_instances(label_image: np.ndarray, handles: SceneHandles) -> np.nd
     return lut[np.clip(np.asarray(label_image).astype(np.int32), 0, (1 << 15) - 1)]
 
 
-def _visual_instance(X, shape, name: str, label: int, diffuse: tuple | None = None) -> GeometryInstance:
-    instance = GeometryInstance(X, shape, name)
-    perception = PerceptionProperties()
-    perception.AddProperty("label", "id", RenderLabel(label))
-    illustration = IllustrationProperties()
-    if diffuse is not None:
-        perception.AddProperty("phong", "diffuse", Rgba(*diffuse))
-        illustration.AddProperty("phong", "diffuse", Rgba(*diffuse))
-    instance.set_perception_properties(perception)
-    instance.set_illustration_properties(illustration)
-    return instance
+@dataclasses.dataclass(frozen=True)
+class VisualGeometry:
+    """One perception/illustration geometry of the scene, as both registration paths need it:
+    ``add_scene`` puts it on a MultibodyPlant body, ``render_session.FrameRenderer`` straight into a
+    render engine at X_WG = X_WP * X_PG."""
+
+    name: str
+    shape: object  # pydrake Shape (Mesh or Box)
+    X_PG: RigidTransform  # pose in the parent: the world (surface, walls) or the object's body
+    label: int  # RenderLabel value
+    diffuse: tuple | None = None  # RGBA phong diffuse; None = the mesh's own material
+    object_index: int = -1  # index into SceneSpec.objects, -1 = fixed to the world
+
+    def perception_properties(self) -> PerceptionProperties:
+        perception = PerceptionProperties()
+        perception.AddProperty("label", "id", RenderLabel(self.label))
+        if self.diffuse is not None:
+            perception.AddProperty("phong", "diffuse", Rgba(*self.diffuse))
+        return perception
+
+    def instance(self) -> GeometryInstance:
+        instance = GeometryInstance(self.X_PG, self.shape, self.name)
+        illustration = IllustrationProperties()
+        if self.diffuse is not None:
+            illustration.AddProperty("phong", "diffuse", Rgba(*self.diffuse))
+        instance.set_perception_properties(self.perception_properties())
+        instance.set_illustration_properties(illustration)
+        return instance
+
+
+def _bin_walls(spec: SurfaceSpec) -> list[tuple[RigidTransform, Box]]:
+    """Pose (in W) and box of each bin wall around the work area (none when wall_height is 0)."""
+    if spec.wall_height <= 0:
+        return []
+    t, h = spec.wall_thickness, spec.wall_height
+    (cx, cy), (sx, sy) = spec.work_center, spec.work_size
+    walls = [((cx + (sx + t) / 2, cy), (t, sy + 2 * t)), ((cx - (sx + t) / 2, cy), (t, sy + 2 * t)),
+             ((cx, cy + (sy + t) / 2), (sx, t)), ((cx, cy - (sy + t) / 2), (sx, t))]
+    return [(RigidTransform([x, y, spec.height + h / 2]), Box(wx, wy, h)) for (x, y), (wx, wy) in walls]
+
+
+def surface_visuals(spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste") -> list[VisualGeometry]:
+    """The textured surface slab and the bin walls (all class 0, fixed to the world)."""
+    folder = surface_mesh_folder(spec, cache)
+    X_visual = RigidTransform([spec.center[0], spec.center[1], spec.height - SURFACE_THICKNESS / 2])
+    visuals = [VisualGeometry(f"{prefix}_surface_visual", Mesh(str(folder / "visual.obj")), X_visual, SURFACE_LABEL)]
+    colour = tuple(np.clip(np.asarray(spec.tint) * spec.brightness * 0.9 / 255, 0, 1).tolist()) + (1.0,)
+    for i, (X, box) in enumerate(_bin_walls(spec)):
+        visuals.append(VisualGeometry(f"{prefix}_wall_{i}_visual", box, X, SURFACE_LABEL, colour))
+    return visuals
+
+
+def object_visual(index: int, obj: WasteObject, prefix: str = "waste") -> VisualGeometry:
+    """Object ``index``'s textured mesh in its body frame, labelled ``OBJECT_LABEL_BASE + index``."""
+    return VisualGeometry(f"{prefix}_{index:03d}_visual", Mesh(str(obj.visual_path)), RigidTransform(),
+                          OBJECT_LABEL_BASE + index, object_index=index)
 
 
 def contact_properties(friction: tuple[float, float]) -> ProximityProperties:
@@ -422,41 +500,40 @@ def contact_properties(friction: tuple[float, float]) -> ProximityProperties:
     return properties
 
 
-def add_surface(plant, spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste") -> list:
-    """Surface visual, HalfSpace collision and bin walls on the world body; returns the collision ids."""
+def add_surface(plant, spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste", visual: bool = True) -> list:
+    """Surface visual, HalfSpace collision and bin walls on the world body; returns the collision ids.
+    ``visual=False`` registers the collision geometry only (a physics-only plant)."""
     world = plant.world_body()
     ids = []
-    folder = surface_mesh_folder(spec, cache)
-    X_visual = RigidTransform([spec.center[0], spec.center[1], spec.height - SURFACE_THICKNESS / 2])
-    plant.RegisterVisualGeometry(world, _visual_instance(X_visual, Mesh(str(folder / "visual.obj")),
-                                                         f"{prefix}_surface_visual", SURFACE_LABEL))
+    visuals = surface_visuals(spec, cache, prefix) if visual else []
+    if visuals:
+        plant.RegisterVisualGeometry(world, visuals[0].instance())
     ids.append(plant.RegisterCollisionGeometry(world, HalfSpace.MakePose([0, 0, 1], [0, 0, spec.height]),
                                                HalfSpace(), f"{prefix}_surface_collision",
                                                contact_properties(SURFACE_FRICTION)))
-    if spec.wall_height > 0:
-        t, h = spec.wall_thickness, spec.wall_height
-        (cx, cy), (sx, sy) = spec.work_center, spec.work_size
-        colour = tuple(np.clip(np.asarray(spec.tint) * spec.brightness * 0.9 / 255, 0, 1).tolist()) + (1.0,)
-        walls = [((cx + (sx + t) / 2, cy), (t, sy + 2 * t)), ((cx - (sx + t) / 2, cy), (t, sy + 2 * t)),
-                 ((cx, cy + (sy + t) / 2), (sx, t)), ((cx, cy - (sy + t) / 2), (sx, t))]
-        for i, ((x, y), (wx, wy)) in enumerate(walls):
-            X = RigidTransform([x, y, spec.height + h / 2])
-            plant.RegisterVisualGeometry(world, _visual_instance(X, Box(wx, wy, h), f"{prefix}_wall_{i}_visual",
-                                                                 SURFACE_LABEL, colour))
-            ids.append(plant.RegisterCollisionGeometry(world, X, Box(wx, wy, h), f"{prefix}_wall_{i}_collision",
-                                                       contact_properties(SURFACE_FRICTION)))
+    for i, (X, box) in enumerate(_bin_walls(spec)):
+        if visuals:
+            plant.RegisterVisualGeometry(world, visuals[1 + i].instance())
+        ids.append(plant.RegisterCollisionGeometry(world, X, box, f"{prefix}_wall_{i}_collision",
+                                                   contact_properties(SURFACE_FRICTION)))
     return ids
 
 
 def add_scene(plant, scene_graph, spec: SceneSpec, cache: MeshCache | None = None,
               prefix: str = "waste") -> SceneHandles:
     """Register ``spec``'s surface and objects in ``plant`` (see the module docstring)."""
+    return _add_scene(plant, spec, cache, prefix, visual=True)
+
+
+def _add_scene(plant, spec: SceneSpec, cache: MeshCache | None, prefix: str, visual: bool) -> SceneHandles:
+    """``add_scene``; with ``visual=False`` only bodies and collision geometry (the handles, labels
+    included, are the same: the labels are a function of the object index)."""
     if plant.is_finalized():
         raise ValueError("add_scene needs a MultibodyPlant that is not finalized yet")
     if not plant.geometry_source_is_registered():
         raise ValueError("add_scene needs a MultibodyPlant registered with a SceneGraph (use AddMultibodyPlant)")
     cache = cache or MeshCache()
-    support_ids = add_surface(plant, spec.surface, cache, prefix)
+    support_ids = add_surface(plant, spec.surface, cache, prefix, visual)
     hull_ids = []
     instance = plant.AddModelInstance(f"{prefix}_objects")
     bodies, objects = [], []
@@ -472,8 +549,8 @@ def add_scene(plant, scene_graph, spec: SceneSpec, cache: MeshCache | None = Non
                                              inertia[0, 1], inertia[0, 2], inertia[1, 2]))
         body = plant.AddRigidBody(f"{prefix}_{i:03d}_class{obj.class_id}", instance, M)
         label = OBJECT_LABEL_BASE + i
-        plant.RegisterVisualGeometry(body, _visual_instance(RigidTransform(), Mesh(str(obj.visual_path)),
-                                                            f"{prefix}_{i:03d}_visual", label))
+        if visual:
+            plant.RegisterVisualGeometry(body, object_visual(i, obj, prefix).instance())
         properties = contact_properties(FRICTION[obj.class_id])
         for j, path in enumerate(obj.collision_paths):
             hull_ids.append(plant.RegisterCollisionGeometry(body, RigidTransform(), Convex(str(path)),
@@ -521,18 +598,32 @@ def settle(simulator: Simulator, plant, handles: SceneHandles, config: SettlePre
 
 # -------------------------------------------------------------------------------------- dataset world
 @dataclasses.dataclass
-class World:
+class PhysicsWorld:
+    """Diagram, plant and scene handles of a waste world; ``build_physics`` makes it collision-only
+    (no visual geometry, no renderer): all that settling needs."""
+
     diagram: object
     plant: object
     scene_graph: object
     handles: SceneHandles
-    sensor: object
     spec: SceneSpec
 
     def simulator(self) -> Simulator:
         simulator = Simulator(self.diagram)
         simulator.Initialize()
         return simulator
+
+    def object_poses(self, diagram_context) -> list[RigidTransform]:
+        """X_WB of every scene object (spec order) in the context's current state."""
+        plant_context = self.plant.GetMyContextFromRoot(diagram_context)
+        return [self.plant.EvalBodyPoseInWorld(plant_context, body) for body in self.handles.bodies]
+
+
+@dataclasses.dataclass
+class World(PhysicsWorld):
+    """The waste world with its visual geometry, a VTK renderer and an RgbdSensor."""
+
+    sensor: object = None
 
     def render(self, diagram_context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rgb uint8, depth metres float32, class mask uint8) in the context's current state."""
@@ -545,13 +636,24 @@ def plant_config(settle_cfg: SettlePreset) -> MultibodyPlantConfig:
                                 contact_model="point")
 
 
+def build_physics(spec: SceneSpec, cache: MeshCache | None = None) -> PhysicsWorld:
+    """SAP plant + scene graph with the scene's bodies and collision geometry only. Its dynamics are
+    those of ``build_world`` (visual geometry takes no part in contact), at a fraction of the
+    build cost: no mesh is loaded into a renderer."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
+    handles = _add_scene(plant, spec, cache, "waste", visual=False)
+    plant.Finalize()
+    return PhysicsWorld(builder.Build(), plant, scene_graph, handles, spec)
+
+
 def build_world(spec: SceneSpec, cache: MeshCache | None = None) -> World:
     """A diagram with only the waste world: SAP plant + scene graph + VTK renderer + RgbdSensor."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
-    add_vtk_renderer(scene_graph, spec.lights, clear_color=(0.05, 0.05, 0.05), shadows=spec.shadows)
+    add_vtk_renderer(scene_graph, spec.lights, clear_color=CLEAR_COLOR, shadows=spec.shadows)
     handles = add_scene(plant, scene_graph, spec, cache)
     plant.Finalize()
     sensor = add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far)
     diagram = builder.Build()
-    return World(diagram, plant, scene_graph, handles, sensor, spec)
+    return World(diagram, plant, scene_graph, handles, spec, sensor)

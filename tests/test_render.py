@@ -91,3 +91,87 @@ def test_resume_rerenders_an_incomplete_frame_identically(cache_dir, tmp_path):
     summary = render_dataset("lab", "val", 1, 0, root, width=W, height=H, progress=False)
     assert summary["rendered"] == 1 and summary["skipped"] == 0
     assert image.read_bytes() == before
+
+
+def _settled(spec, cache):
+    from drake_systems.scene import build_physics, settle
+
+    world = build_physics(spec, cache)
+    simulator = world.simulator()
+    settle(simulator, world.plant, world.handles, spec.settle)
+    return world, world.object_poses(simulator.get_context())
+
+
+def test_persistent_renderer_frames_equal_fresh_frames_and_leave_nothing_behind(cache_dir):
+    import dataclasses
+
+    from drake_systems.render_session import FrameRenderer
+    from drake_systems.scene import OBJECT_LABEL_BASE, SURFACE_LABEL
+
+    cache = MeshCache()
+    first = sample_scene("lab", frame_seed(1, "train", 0), width=W, height=H, cache=cache)
+    # the second frame shares lighting and surface, so the session reuses the first frame's engine,
+    # but holds other objects (fewer of them, at other places)
+    second = dataclasses.replace(sample_scene("lab", frame_seed(1, "train", 1), width=W, height=H, cache=cache),
+                                 lights=first.lights, surface=first.surface, shadows=first.shadows)
+    second.objects = second.objects[:2]
+    session = FrameRenderer(cache)
+    frames = []
+    for spec in (first, second):
+        _, poses = _settled(spec, cache)
+        in_session = session.render(spec, poses)
+        fresh = FrameRenderer(cache).render(spec, poses)
+        for a, b in zip(in_session, fresh):
+            assert np.array_equal(a, b)
+        frames.append(in_session)
+    assert session.engines_made == 1  # the second frame really ran in the first frame's engine
+    labels = set(np.unique(frames[1][2]).tolist())
+    # no geometry of frame 1 leaks into frame 2: only the surface and frame 2's two objects are seen
+    assert labels <= {SURFACE_LABEL, OBJECT_LABEL_BASE, OBJECT_LABEL_BASE + 1, 32766}
+    assert session.resident_geometry() == 1 + 4  # the bin floor and its four walls stay registered
+
+    # an empty frame afterwards shows the bare bin: depth = camera height on the floor
+    empty = dataclasses.replace(second, objects=[])
+    rgb, depth, label = session.render(empty, [])
+    assert set(np.unique(label).tolist()) <= {SURFACE_LABEL, 32766}
+    camera = empty.camera
+    centre = depth[H // 2 - 5:H // 2 + 5, W // 2 - 5:W // 2 + 5]
+    assert np.allclose(centre, camera.pose[2, 3] - empty.surface.height, atol=0.02)
+
+
+def test_session_frame_matches_the_scene_graph_render(cache_dir):
+    """FrameRenderer (engine driven directly) vs scene.build_world (SceneGraph + RgbdSensor) on the
+    same settled scene: identical depth and mask, colour equal but for shadow-map sampling at a
+    few pixels (SceneGraph renders through a clone of its engine)."""
+    from drake_systems.render_session import FrameRenderer
+    from drake_systems.scene import build_world, labels_to_classes, settle
+
+    cache = MeshCache()
+    spec = sample_scene("plant", frame_seed(2, "train", 0), width=W, height=H, cache=cache)
+    physics, poses = _settled(spec, cache)
+    rgb, depth, label = FrameRenderer(cache).render(spec, poses)
+    world = build_world(spec, cache)
+    simulator = world.simulator()
+    settle(simulator, world.plant, world.handles, spec.settle)
+    plant_context = world.plant.GetMyContextFromRoot(simulator.get_context())
+    for body, X in zip(world.handles.bodies, poses):  # visual geometry takes no part in the dynamics
+        assert np.array_equal(world.plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4(), X.GetAsMatrix4())
+    rgb0, depth0, mask0 = world.render(simulator.get_context())
+    assert np.array_equal(labels_to_classes(label, physics.handles), mask0)
+    assert np.array_equal(depth, depth0)
+    differ = (rgb != rgb0).any(axis=2)
+    assert differ.mean() < 0.01 and np.abs(rgb.astype(int) - rgb0).mean() < 0.5
+
+
+def test_resume_refuses_a_split_of_another_render_version(cache_dir, tmp_path):
+    root = tmp_path / "ds"
+    render_dataset("lab", "val", 1, 0, root, width=W, height=H, progress=False)
+    meta = json.loads((root / "meta.json").read_text())
+    assert meta["render_version"] == meta["splits"]["val"]["render_version"] >= 2
+    del meta["splits"]["val"]["render_version"]  # as written by the first release
+    (root / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="meta.json.*render version 1"):
+        render_dataset("lab", "val", 2, 0, root, width=W, height=H, progress=False)
+    # re-running over the complete old split adds nothing and keeps its version
+    assert render_dataset("lab", "val", 1, 0, root, width=W, height=H, progress=False)["skipped"] == 1
+    assert json.loads((root / "meta.json").read_text())["splits"]["val"]["render_version"] == 1

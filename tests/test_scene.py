@@ -178,3 +178,37 @@ def test_preset_errors_name_the_problem(tmp_path):
     inverted.write_text("name: x\nobjects:\n  n_paper: [5, 2]\n")
     with pytest.raises(ValueError, match="objects.n_paper"):
         load_preset(inverted)
+
+
+def test_physics_world_has_no_visual_geometry_and_the_same_handles(cache):
+    from pydrake.geometry import Role
+
+    from drake_systems.scene import build_physics
+
+    spec = sample_scene("lab", 3, contaminants=[1], n_paper=2, width=W, height=H, cache=cache)
+    physics = build_physics(spec, cache)
+    inspector = physics.scene_graph.model_inspector()
+    assert inspector.NumGeometriesWithRole(Role.kPerception) == 0
+    assert inspector.NumGeometriesWithRole(Role.kIllustration) == 0
+    assert inspector.NumGeometriesWithRole(Role.kProximity) == len(physics.handles.hull_ids) + \
+        len(physics.handles.support_ids)
+    world = build_world(spec, cache)
+    assert physics.handles.label_class == world.handles.label_class
+    assert physics.handles.label_object == world.handles.label_object
+    assert [b.name() for b in physics.handles.bodies] == [b.name() for b in world.handles.bodies]
+    poses = physics.object_poses(physics.simulator().get_context())
+    assert [p.translation().tolist() for p in poses] == [list(o.position) for o in spec.objects]
+
+
+def test_headlight_is_a_point_light_and_scene_files_without_light_kinds_still_load(cache):
+    from drake_systems.scene import SceneSpec
+
+    spec = sample_scene("plant", 4, width=W, height=H, cache=cache)
+    assert spec.lights[-1].frame == "camera" and spec.lights[-1].kind == "point"
+    assert all(light.kind == "directional" for light in spec.lights[:-1])
+    data = spec.to_dict()
+    for light in data["lights"]:  # a scene file of the first release
+        light.pop("kind"), light.pop("position")
+    assert all(light.kind == "directional" for light in SceneSpec.from_dict(data).lights)
+    with pytest.raises(ValueError, match="light kind"):
+        dataclasses.replace(spec.lights[0], kind="spot")

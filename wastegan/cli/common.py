@@ -33,4 +33,5 @@ def user_errors(fn: Callable) -> Callable:
 
 
 def wrote(what: str, path) -> None:
-    print(f"wrote {what}: {path}", file=sys.stdout)
+    # stderr, so that a command whose stdout is JSON stays machine-readable
+    print(f"wrote {what}: {path}", file=sys.stderr)

@@ -1,0 +1,88 @@
+"""Sorting-cell speed: wall seconds per trial by stage, and the Python LeafSystems' overhead.
+
+For each seed: one oracle trial (build, settle, perceive, plan, execute wall seconds and the
+execute phase's real-time factor = simulated s / wall s). Then the same scene is rebuilt with the arm
+driven by a C++ TrajectorySource replaying the trial's desired joint path and no Python LeafSystem
+(no segmenter/grasp selector, suction or planner), settled the same way and simulated for the same
+simulated time: its real-time factor over the full diagram's is the overhead ratio of the Python
+systems. Without suction the replay lifts nothing, so the contact load differs slightly.
+
+    .venv/bin/python benchmarks/bench_cell.py [--seeds 0 2 3] [--out bench_cell.json]
+
+Numbers depend on machine load (other processes share the cores); compare within one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+STAGES = ("build", "settle", "perceive", "plan", "execute", "total")
+
+
+def replay_rtf(cell, seed: int, contaminant_class: int, trace_t: np.ndarray, trace_q: np.ndarray) -> dict:
+    """Real-time factor of the C++-only diagram over the trial's motion (arm parked while settling)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.trajectories import PiecewisePolynomial
+
+    spec = cell.sample_spec(seed, contaminant_class)
+    home = np.asarray(cell.config.planner.home_q)
+    t0 = spec.settle.max_time  # the scene has settled (or run out of settle time) by then
+    times = np.concatenate([[0.0, t0], trace_t - trace_t[0] + t0 + cell.config.check_interval])
+    path = np.vstack([home[None], home[None], trace_q])
+    cell.build(spec, replay_q=PiecewisePolynomial.FirstOrderHold(times, path.T))
+    simulator = Simulator(cell.diagram)
+    context = simulator.get_mutable_context()
+    cell.plant.SetPositions(cell.plant.GetMyMutableContextFromRoot(context), cell.ur5.model, home)
+    simulator.Initialize()
+    simulator.AdvanceTo(t0)
+    start = time.perf_counter()
+    simulator.AdvanceTo(times[-1])
+    wall = time.perf_counter() - start
+    return {"sim_time": float(times[-1] - t0), "wall": wall, "rtf": float((times[-1] - t0) / wall)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 2, 3])
+    parser.add_argument("--class", dest="cls", type=int, default=3, help="contaminant class of every trial")
+    parser.add_argument("--out", type=Path, default=Path("bench_cell.json"))
+    args = parser.parse_args()
+
+    from drake_systems import SortingCellConfig, build_sorting_cell
+    from wastegan.atomic import write_json
+
+    config = SortingCellConfig.preset("lab")
+    config.check_interval = 0.02  # finer trace of the desired path for the replay
+    cell = build_sorting_cell(config, segmenter="oracle")
+    rows = []
+    for seed in args.seeds:
+        record, artifacts = cell.run_trial(seed, contaminant_class=args.cls, keep_images=True)
+        t = record.timings
+        full_rtf = t["sim_time"] / max(t["execute"] + t["perceive"] + t["plan"], 1e-9)
+        replay = replay_rtf(cell, seed, args.cls, artifacts.trace_t, artifacts.trace_q)
+        rows.append({"seed": seed, "success": record.grasp_success, "failure_reason": record.failure_reason,
+                     **{k: t[k] for k in STAGES}, "sim_time": t["sim_time"], "rtf_full": full_rtf,
+                     "rtf_cpp_only": replay["rtf"], "python_overhead_ratio": replay["rtf"] / full_rtf})
+        print(f"seed {seed}: success={record.grasp_success} " + " ".join(f"{k}={t[k]:.2f}s" for k in STAGES)
+              + f" rtf_full={full_rtf:.2f} rtf_cpp_only={replay['rtf']:.2f}", flush=True)
+    median = {k: statistics.median(r[k] for r in rows) for k in (*STAGES, "rtf_full", "rtf_cpp_only",
+                                                                   "python_overhead_ratio")}
+    summary = {"rows": rows, "median": median, "seeds": args.seeds, "class": args.cls,
+               "note": "wall-clock numbers depend on machine load; the ratio compares diagrams within this run"}
+    write_json(args.out, summary)
+    print("\n| stage | median wall s |\n|---|---|")
+    for k in STAGES:
+        print(f"| {k} | {median[k]:.2f} |")
+    print(f"\nexecute real-time factor: full diagram {median['rtf_full']:.2f}x, "
+          f"C++ only {median['rtf_cpp_only']:.2f}x; "
+          f"Python LeafSystems slow the simulation by {median['python_overhead_ratio']:.2f}x (median)")
+    print(f"numbers depend on machine load; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

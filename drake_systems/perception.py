@@ -1,0 +1,142 @@
+"""Perception LeafSystems of the sorting cell: the segmenter and the suction grasp selector.
+
+``SegmenterSystem``: colour image (+ render label image) in; ``labels`` (H, W) uint8,
+``confidence`` (H, W) float32 (softmax probability of the predicted class) and ``logits``
+(C, H, W) float32 or None out. With a checkpoint it calls ``wastegan.seg.Segmenter.predict``; the
+``"oracle"`` segmenter reads the ground truth from the render label image (confidence 1, logits None,
+which ``select_grasps`` treats as ground truth).
+
+``GraspSelectorSystem``: labels, logits, depth image and the camera pose in; the ``GraspResult`` of
+``wastegan.grasp.select_grasps`` out (intrinsics from the cell's ``PinholeCamera``, pose from the
+sensor's ``body_pose_in_world`` port).
+
+Both compute lazily in a Drake cache entry that depends only on their inputs: the network runs when
+someone asks for the output after the inputs changed, i.e. once per observation when the planner
+reads the grasp once (never on every simulation step). ``last_seconds`` records the wall time of the
+most recent computation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
+
+from wastegan.camera import PinholeCamera
+
+
+@dataclasses.dataclass
+class Segmentation:
+    labels: np.ndarray  # (H, W) uint8 class ids
+    confidence: np.ndarray  # (H, W) float32 in [0, 1]
+    logits: np.ndarray | None  # (C, H, W) float32, None for the oracle
+    seconds: float = 0.0  # wall time of the computation
+
+
+def softmax_confidence(logits: np.ndarray) -> np.ndarray:
+    """(C, H, W) logits -> (H, W) probability of the arg-max class (numerically stable softmax)."""
+    shifted = logits - logits.max(axis=0, keepdims=True)
+    exp = np.exp(shifted)
+    return (1.0 / exp.sum(axis=0)).astype(np.float32)  # exp(max - max) = 1 over the partition sum
+
+
+class SegmenterSystem(LeafSystem):
+    """Segmenter as a LeafSystem; ``segmenter`` is a loaded ``Segmenter`` or the string ``"oracle"``.
+
+    ``label_to_class`` maps the (H, W) int16 render label image to ZeroWaste class ids; the oracle
+    uses it (and it documents which render labels are scene geometry).
+    """
+
+    def __init__(self, segmenter, label_to_class, width: int, height: int):
+        super().__init__()
+        self._segmenter = segmenter
+        self._oracle = isinstance(segmenter, str) and segmenter == "oracle"
+        if isinstance(segmenter, str) and not self._oracle:
+            raise ValueError(f"segmenter must be a Segmenter or 'oracle', got {segmenter!r}")
+        self._label_to_class = label_to_class
+        self._color = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I(width, height)))
+        empty = Segmentation(np.zeros((height, width), np.uint8), np.zeros((height, width), np.float32), None)
+        inputs = {self._label.ticket()} if self._oracle else {self._color.ticket()}
+        self._cache = self.DeclareCacheEntry("segmentation", ValueProducer(
+            allocate=lambda: AbstractValue.Make(empty), calc=self._compute), inputs)
+        ticket = {self._cache.ticket()}
+        self.DeclareAbstractOutputPort("labels", lambda: AbstractValue.Make(empty.labels),
+                                       lambda c, o: o.set_value(self._get(c).labels), ticket)
+        self.DeclareAbstractOutputPort("confidence", lambda: AbstractValue.Make(empty.confidence),
+                                       lambda c, o: o.set_value(self._get(c).confidence), ticket)
+        self.DeclareAbstractOutputPort("logits", lambda: AbstractValue.Make(None),
+                                       lambda c, o: o.set_value(self._get(c).logits), ticket)
+        self.last_seconds = 0.0
+        self.evaluations = 0
+        self.last: Segmentation | None = None  # the most recent result (for montages and records)
+
+    @property
+    def is_oracle(self) -> bool:
+        return self._oracle
+
+    def _get(self, context) -> Segmentation:
+        return self._cache.Eval(context)
+
+    def _compute(self, context, value) -> None:
+        start = time.perf_counter()
+        if self._oracle:
+            label = self._label.Eval(context).data[..., 0]
+            labels = self._label_to_class(label)
+            seg = Segmentation(labels, np.ones(labels.shape, np.float32), None)
+        else:
+            rgb = np.ascontiguousarray(self._color.Eval(context).data[..., :3])
+            labels, logits = self._segmenter.predict(rgb)
+            seg = Segmentation(labels, softmax_confidence(logits), logits)
+        seg.seconds = self.last_seconds = time.perf_counter() - start
+        self.evaluations += 1
+        self.last = seg
+        value.set_value(seg)
+
+
+class GraspSelectorSystem(LeafSystem):
+    """``select_grasps`` as a LeafSystem (inputs: labels, logits, depth_image, camera_pose)."""
+
+    def __init__(self, camera: PinholeCamera, params):
+        super().__init__()
+        from wastegan.grasp import GraspResult
+
+        self._camera = camera
+        self._params = params
+        h, w = camera.height, camera.width
+        self._labels = self.DeclareAbstractInputPort("labels", AbstractValue.Make(np.zeros((h, w), np.uint8)))
+        self._logits = self.DeclareAbstractInputPort("logits", AbstractValue.Make(None))
+        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(w, h)))
+        self._pose = self.DeclareAbstractInputPort("camera_pose", AbstractValue.Make(RigidTransform()))
+        tickets = {self._labels.ticket(), self._logits.ticket(), self._depth.ticket(), self._pose.ticket()}
+        self._cache = self.DeclareCacheEntry("grasps", ValueProducer(
+            allocate=lambda: AbstractValue.Make(GraspResult([], "not evaluated")), calc=self._compute), tickets)
+        self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make(GraspResult([], "not evaluated")),
+                                       lambda c, o: o.set_value(self._cache.Eval(c)), {self._cache.ticket()})
+        self.last_seconds = 0.0
+        self.evaluations = 0
+
+    @property
+    def params(self):
+        return self._params
+
+    def camera_at(self, X_WC: RigidTransform) -> PinholeCamera:
+        return self._camera.with_pose(X_WC.GetAsMatrix4())
+
+    def _compute(self, context, value) -> None:
+        from wastegan.grasp import select_grasps
+
+        labels = self._labels.Eval(context)
+        logits = self._logits.Eval(context)
+        depth = np.array(self._depth.Eval(context).data[..., 0], dtype=np.float32)
+        camera = self.camera_at(self._pose.Eval(context))
+        start = time.perf_counter()
+        result = select_grasps(labels, logits, depth, camera, self._params)
+        self.last_seconds = time.perf_counter() - start
+        self.evaluations += 1
+        value.set_value(result)

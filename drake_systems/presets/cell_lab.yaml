@@ -1,0 +1,27 @@
+# The robot sorting cell on the `lab` waste world: UR5 on a 10 cm pedestal at the origin, the work bin
+# 0.5 m ahead (from presets/lab.yaml), the place bin beside it, a 320x240 RGB-D camera above.
+domain: lab
+width: 320
+height: 240
+n_paper: null
+robot_base: [0.0, 0.0, 0.10, 0.0]
+pedestal_size: [0.16, 0.16]
+place_bin:
+  center: [0.25, -0.46]
+  inner_size: [0.50, 0.40]
+  wall_height: 0.10
+  wall_thickness: 0.012
+  color: [0.15, 0.35, 0.75, 1.0]
+suction:
+  radius: 0.015
+  pressure: 60000.0
+  max_gap: 0.006
+  seal_tolerance: 0.003
+  lip_points: 12
+  seal_threshold: 0.5
+planner:
+  joint_speed: 2.2
+  descend_speed: 0.10
+  lift_height: 0.20
+max_trial_time: 14.0
+settle_max_time: 1.0

@@ -1,0 +1,203 @@
+"""The paper's sorting metrics with 95% intervals, and paired tests between segmenters.
+
+Definitions (Bacchin et al., WasteGAN, Table I):
+  A_C  = recognised contaminant runs / contaminant runs   (grasp point on the contaminant, right class)
+  A_G  = grasped contaminant runs / contaminant runs      (the contaminant ended in the place bin)
+  FPR  = paper-only runs with a pick / paper-only runs    (the system picked something that isn't there)
+
+Intervals are Wilson score intervals (Wilson 1927) from ``scipy.stats.binomtest(...).proportion_ci``.
+The paired comparison of two segmenters on the same runs is the exact McNemar test: under the null
+hypothesis the discordant pairs (one succeeds, the other fails) split 50/50, i.e. an exact two-sided
+binomial (sign) test on the discordant counts.
+
+A rate over zero runs has no value: ``value``, ``low`` and ``high`` are None (NaN-free JSON), and
+``n`` = 0 says why. Rows whose trial did not finish (status error/timeout) are excluded by default
+and counted in ``n_error``/``n_timeout``; ``incomplete="fail"`` counts them as failures instead
+(a contaminant not recognised and not grasped, a paper-only run that picked) — the conservative view.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from scipy.stats import binomtest
+
+from drake_systems.trials.results import STATUS_ERROR, STATUS_OK, STATUS_TIMEOUT
+from wastegan.classes import CLASS_NAMES, CONTAMINANTS
+
+CONFIDENCE = 0.95
+INCOMPLETE_POLICIES = ("exclude", "fail")
+
+# metric name -> (which runs it is computed on, the row field that is the success event)
+METRICS = {
+    "a_c": (False, "recognized"),
+    "a_g": (False, "grasp_success"),
+    "fpr": (True, "picked"),
+}
+
+
+@dataclass(frozen=True)
+class Rate:
+    """k successes out of n with its Wilson interval; value/low/high are None when n == 0."""
+
+    k: int
+    n: int
+    value: float | None
+    low: float | None
+    high: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def wilson_rate(k: int, n: int, confidence: float = CONFIDENCE) -> Rate:
+    if n < 0 or k < 0 or k > n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    if n == 0:
+        return Rate(0, 0, None, None, None)
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="wilson")
+    return Rate(k, n, k / n, float(ci.low), float(ci.high))
+
+
+def _check_policy(incomplete: str) -> None:
+    if incomplete not in INCOMPLETE_POLICIES:
+        raise ValueError(f"incomplete must be one of {INCOMPLETE_POLICIES}, got {incomplete!r}")
+
+
+def event(row: dict[str, Any], metric: str, incomplete: str = "exclude") -> bool | None:
+    """The row's success event for ``metric`` (True/False), or None when the row doesn't count."""
+    paper_only, field = METRICS[metric]
+    if bool(row["paper_only"]) != paper_only:
+        return None
+    if row["status"] != STATUS_OK:
+        if incomplete == "exclude":
+            return None
+        return metric == "fpr"  # conservative: an unfinished paper-only run counts as a pick
+    return bool(row.get(field))
+
+
+def rate(rows: Iterable[dict[str, Any]], metric: str, incomplete: str = "exclude") -> Rate:
+    _check_policy(incomplete)
+    events = [e for e in (event(r, metric, incomplete) for r in rows) if e is not None]
+    return wilson_rate(sum(events), len(events))
+
+
+def segmenter_summary(rows: list[dict[str, Any]], incomplete: str = "exclude") -> dict[str, Any]:
+    """A_C, A_G, FPR with intervals, per-class A_C/A_G, failure reasons and run counts for one segmenter."""
+    _check_policy(incomplete)
+    contaminant = [r for r in rows if not r["paper_only"]]
+    paper = [r for r in rows if r["paper_only"]]
+    per_class = {}
+    for cls in CONTAMINANTS:
+        of_class = [r for r in contaminant if r["contaminant_class"] == cls]
+        per_class[CLASS_NAMES[cls]] = {
+            "class_id": cls,
+            "a_c": rate(of_class, "a_c", incomplete).to_dict(),
+            "a_g": rate(of_class, "a_g", incomplete).to_dict(),
+        }
+    status = Counter(r["status"] for r in rows)
+    return {
+        "a_c": rate(rows, "a_c", incomplete).to_dict(),
+        "a_g": rate(rows, "a_g", incomplete).to_dict(),
+        "fpr": rate(rows, "fpr", incomplete).to_dict(),
+        "per_class": per_class,
+        # Why contaminant runs did not end in the bin, and what happened on paper-only runs.
+        "failure_reasons": dict(
+            Counter(_reason(r) for r in contaminant if not (r["status"] == STATUS_OK and r["grasp_success"]))
+        ),
+        "paper_only_outcomes": dict(Counter(_paper_outcome(r) for r in paper)),
+        "n_runs": len(rows),
+        "n_contaminant_runs": len(contaminant),
+        "n_paper_only_runs": len(paper),
+        "n_ok": status.get(STATUS_OK, 0),
+        "n_error": status.get(STATUS_ERROR, 0),
+        "n_timeout": status.get(STATUS_TIMEOUT, 0),
+    }
+
+
+def reason_category(reason: str) -> str:
+    """A failure reason without its specifics, for counting: the text before the first ':' with
+    numbers replaced by '#' ("place pose: IK failed for p_W=[...]" -> "place pose")."""
+    return re.sub(r"\d+(\.\d+)?", "#", reason.split(":", 1)[0]).strip()
+
+
+def _reason(row: dict[str, Any]) -> str:
+    if row["status"] != STATUS_OK:
+        return reason_category(row.get("failure_reason") or row["status"])
+    return reason_category(row.get("failure_reason") or "unknown")
+
+
+def _paper_outcome(row: dict[str, Any]) -> str:
+    if row["status"] != STATUS_OK:
+        return _reason(row)
+    return "picked" if row["picked"] else reason_category(row.get("failure_reason") or "no pick")
+
+
+def paired_comparison(
+    rows_a: list[dict[str, Any]], rows_b: list[dict[str, Any]], metric: str, incomplete: str = "exclude"
+) -> dict[str, Any]:
+    """Exact McNemar test of segmenter A vs B on the runs both completed (matched by run id).
+
+    ``only_a`` = pairs where A succeeded and B did not, ``only_b`` the reverse; p-value of the exact
+    two-sided binomial test of only_a ~ Bin(only_a + only_b, 1/2). With no discordant pair the data
+    show no difference (p = 1.0); with no pair at all there is nothing to test (p = None).
+    For FPR a "success" is a false positive, so a positive ``difference`` means A picks paper more.
+    """
+    _check_policy(incomplete)
+    events_b = {r["run_id"]: event(r, metric, incomplete) for r in rows_b}
+    pairs = []
+    for row in rows_a:
+        a = event(row, metric, incomplete)
+        b = events_b.get(row["run_id"])
+        if a is not None and b is not None:
+            pairs.append((a, b))
+    only_a = sum(1 for a, b in pairs if a and not b)
+    only_b = sum(1 for a, b in pairs if b and not a)
+    n = len(pairs)
+    discordant = only_a + only_b
+    if n == 0:
+        p_value = None
+    elif discordant == 0:
+        p_value = 1.0
+    else:
+        p_value = float(binomtest(only_a, discordant, 0.5).pvalue)
+    return {
+        "metric": metric,
+        "n_pairs": n,
+        "both": sum(1 for a, b in pairs if a and b),
+        "neither": sum(1 for a, b in pairs if not a and not b),
+        "only_a": only_a,
+        "only_b": only_b,
+        "difference": None if n == 0 else (only_a - only_b) / n,  # rate_A - rate_B on the paired runs
+        "p_value": p_value,
+        "test": "exact McNemar (two-sided binomial on discordant pairs)",
+    }
+
+
+def summarize(rows: list[dict[str, Any]], incomplete: str = "exclude") -> dict[str, Any]:
+    """Per-segmenter summaries (in first-seen order) and paired comparisons for every segmenter pair."""
+    _check_policy(incomplete)
+    by_segmenter: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        by_segmenter.setdefault(row["segmenter"], []).append(row)
+    comparisons = []
+    for name_a, name_b in itertools.combinations(by_segmenter, 2):
+        comparisons.append(
+            {
+                "a": name_a,
+                "b": name_b,
+                **{m: paired_comparison(by_segmenter[name_a], by_segmenter[name_b], m, incomplete) for m in METRICS},
+            }
+        )
+    return {
+        "confidence": CONFIDENCE,
+        "interval": "wilson",
+        "incomplete": incomplete,
+        "segmenters": {name: segmenter_summary(group, incomplete) for name, group in by_segmenter.items()},
+        "comparisons": comparisons,
+    }

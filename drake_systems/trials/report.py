@@ -1,0 +1,172 @@
+"""Batch report: summary.json for machines; summary.md (Table I layout), bars.png, montages for people.
+
+summary.md follows Table I of Bacchin et al. (WasteGAN): one row per segmenter, columns A_C, A_G and
+FPR, here with the Wilson 95% interval and the counts behind each rate; then per-class rates, the
+paired tests between segmenters and the failure reasons.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drake_systems.trials.metrics import METRICS, summarize
+from drake_systems.trials.runner import safe_name
+from wastegan.atomic import atomic_path, write_json, write_text
+
+METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
+INCOMPLETE_WORDS = {"exclude": "are excluded from the rates", "fail": "count as failures (FPR: as picks)"}
+MONTAGE_PER_KIND = 4  # successes and failures shown per segmenter
+
+
+def format_rate(rate: dict[str, Any]) -> str:
+    if rate["n"] == 0:
+        return "n/a (n=0)"
+    return f"{100 * rate['value']:.1f}% [{100 * rate['low']:.1f}, {100 * rate['high']:.1f}] ({rate['k']}/{rate['n']})"
+
+
+def format_p(p: float | None) -> str:
+    return "n/a" if p is None else f"{p:.3g}"
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    segs = summary["segmenters"]
+    lines = [
+        "# Sorting trials",
+        "",
+        f"Rates with Wilson {int(100 * summary['confidence'])}% intervals and counts; unfinished trials "
+        f"(error/timeout) {INCOMPLETE_WORDS[summary['incomplete']]}.",
+        "",
+        "| Segmenter | A_C | A_G | FPR | runs (ok/error/timeout) |",
+        "|---|---|---|---|---|",
+    ]
+    for name, s in segs.items():
+        lines.append(
+            f"| {name} | {format_rate(s['a_c'])} | {format_rate(s['a_g'])} | {format_rate(s['fpr'])} "
+            f"| {s['n_runs']} ({s['n_ok']}/{s['n_error']}/{s['n_timeout']}) |"
+        )
+    lines += ["", "## Per contaminant class (A_C / A_G)", ""]
+    class_names = list(next(iter(segs.values()))["per_class"]) if segs else []
+    lines += ["| Segmenter | " + " | ".join(class_names) + " |", "|---" * (len(class_names) + 1) + "|"]
+    for name, s in segs.items():
+        cells = [
+            f"{_short(s['per_class'][c]['a_c'])} / {_short(s['per_class'][c]['a_g'])}" for c in class_names
+        ]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if summary["comparisons"]:
+        lines += [
+            "",
+            "## Paired comparisons (same scenes; exact McNemar test)",
+            "",
+            "only A / only B = paired runs where just that segmenter succeeded (for FPR: picked paper).",
+            "",
+            "| A vs B | metric | pairs | only A | only B | A - B | p |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for comp in summary["comparisons"]:
+            for metric in METRICS:
+                c = comp[metric]
+                diff = "n/a" if c["difference"] is None else f"{100 * c['difference']:+.1f} pp"
+                lines.append(
+                    f"| {comp['a']} vs {comp['b']} | {METRIC_LABELS[metric]} | {c['n_pairs']} | {c['only_a']} "
+                    f"| {c['only_b']} | {diff} | {format_p(c['p_value'])} |"
+                )
+    lines += ["", "## Failure reasons (contaminant runs not ending in the bin)", ""]
+    for name, s in segs.items():
+        reasons = ", ".join(f"{k}: {v}" for k, v in sorted(s["failure_reasons"].items(), key=lambda kv: -kv[1]))
+        outcomes = ", ".join(f"{k}: {v}" for k, v in sorted(s["paper_only_outcomes"].items(), key=lambda kv: -kv[1]))
+        lines.append(f"- **{name}**: {reasons or 'none'}; paper-only runs: {outcomes or 'none'}")
+    return "\n".join(lines) + "\n"
+
+
+def _short(rate: dict[str, Any]) -> str:
+    return "n/a" if rate["n"] == 0 else f"{100 * rate['value']:.0f}% ({rate['k']}/{rate['n']})"
+
+
+def _save_figure(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def bar_plot(summary: dict[str, Any], path: Path) -> None:
+    """Grouped bars (A_C, A_G, FPR) per segmenter with asymmetric Wilson-interval error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    segs = summary["segmenters"]
+    metrics = list(METRICS)
+    width = 0.8 / max(1, len(segs))
+    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(metrics) * max(1, len(segs)) * 0.5, 3.6))
+    for i, (name, s) in enumerate(segs.items()):
+        x = np.arange(len(metrics)) + (i - (len(segs) - 1) / 2) * width
+        values = [s[m]["value"] if s[m]["n"] else np.nan for m in metrics]
+        low = [s[m]["value"] - s[m]["low"] if s[m]["n"] else 0.0 for m in metrics]
+        high = [s[m]["high"] - s[m]["value"] if s[m]["n"] else 0.0 for m in metrics]
+        ax.bar(x, values, width, yerr=[low, high], capsize=3, label=name)
+    ax.set_xticks(np.arange(len(metrics)), [METRIC_LABELS[m] for m in metrics])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel(f"rate (Wilson {int(100 * summary['confidence'])}% CI)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    _save_figure(fig, path)
+
+
+def montage(rows: list[dict[str, Any]], out: Path, name: str, path: Path) -> bool:
+    """Sample successes and failures of one segmenter from the per-trial thumbnails; False if none."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def success(row):
+        return bool(row["grasp_success"]) if not row["paper_only"] else not row["picked"]
+
+    with_thumbs = [r for r in rows if r.get("thumbnail") and (out / r["thumbnail"]).is_file()]
+    wins = [r for r in with_thumbs if r["status"] == "ok" and success(r)][:MONTAGE_PER_KIND]
+    losses = [r for r in with_thumbs if r["status"] == "ok" and not success(r)][:MONTAGE_PER_KIND]
+    if not wins and not losses:
+        return False
+    fig, axes = plt.subplots(2, MONTAGE_PER_KIND, figsize=(4.2 * MONTAGE_PER_KIND, 5.0), squeeze=False)
+    for r, (kind, picked) in enumerate((("success", wins), ("failure", losses))):
+        for c in range(MONTAGE_PER_KIND):
+            ax = axes[r][c]
+            ax.axis("off")
+            if c >= len(picked):
+                continue
+            row = picked[c]
+            image = cv2.cvtColor(cv2.imread(str(out / row["thumbnail"])), cv2.COLOR_BGR2RGB)
+            ax.imshow(image)
+            what = "paper only" if row["paper_only"] else f"class {row['contaminant_class']}"
+            reason = textwrap.shorten(row.get("failure_reason") or "", width=90, placeholder="...")
+            detail = "" if kind == "success" else "\n" + "\n".join(textwrap.wrap(reason, 45))
+            ax.set_title(f"{kind}: {row['run_id']} ({what}){detail}", fontsize=8)
+    fig.suptitle(name)
+    _save_figure(fig, path)
+    return True
+
+
+def write_report(rows: list[dict[str, Any]], out: str | Path, incomplete: str = "exclude") -> dict[str, Any]:
+    """Write summary.json, summary.md, bars.png and montage_SEGMENTER.png into ``out``; return the summary."""
+    out = Path(out)
+    summary = summarize(rows, incomplete)
+    manifest = out / "batch.json"
+    summary["batch"] = json.loads(manifest.read_text()) if manifest.is_file() else None
+    summary["files"] = {"summary_md": "summary.md", "bars": "bars.png", "montages": {}}
+    bar_plot(summary, out / "bars.png")
+    for name in summary["segmenters"]:
+        file = f"montage_{safe_name(name)}.png"
+        if montage([r for r in rows if r["segmenter"] == name], out, name, out / file):
+            summary["files"]["montages"][name] = file
+    write_text(out / "summary.md", summary_markdown(summary))
+    write_json(out / "summary.json", summary)
+    return summary

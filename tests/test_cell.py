@@ -1,0 +1,106 @@
+"""The sorting cell: config presets, diagram builds (oracle and a tiny checkpoint), one oracle trial."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from drake_systems import SortingCellConfig, build_sorting_cell
+from drake_systems.cell import TrialRecord
+from wastegan.grasp import GraspParams, GraspResult
+
+EASY_SEED, EASY_CLASS = 2, 3  # a metal can lying free in the lab bin
+
+
+@pytest.fixture(scope="module")
+def oracle_cell():
+    return build_sorting_cell(SortingCellConfig.preset("lab"), segmenter="oracle", grasp_params=GraspParams())
+
+
+def test_config_preset_round_trips_and_rejects_unknown_keys(tmp_path):
+    cfg = SortingCellConfig.preset("lab")
+    assert cfg.domain == "lab" and cfg.suction.radius > 0
+    cfg.save(tmp_path / "cell.yaml")
+    again = SortingCellConfig.from_yaml(tmp_path / "cell.yaml")
+    assert again.to_dict() == cfg.to_dict()
+    (tmp_path / "bad.yaml").write_text("suction:\n  radius: 0.02\n  vacuum: 3\n")
+    with pytest.raises(ValueError, match="vacuum"):
+        SortingCellConfig.from_yaml(tmp_path / "bad.yaml")
+    with pytest.raises(ValueError, match="unknown cell preset"):
+        SortingCellConfig.preset("nowhere")
+
+
+def test_diagram_builds_with_the_oracle_and_exposes_handles(oracle_cell):
+    cell = oracle_cell
+    assert set(cell.systems) >= {"segmenter", "grasp_selector", "suction", "planner", "camera"}
+    assert cell.plant.is_finalized() and cell.diagram is not None
+    context = cell.diagram.CreateDefaultContext()
+    selector = cell.systems["grasp_selector"]
+    result = selector.GetOutputPort("grasp").Eval(selector.GetMyContextFromRoot(context))
+    assert isinstance(result, GraspResult)
+    assert cell.systems["segmenter"].is_oracle
+
+
+def test_diagram_builds_with_a_tiny_checkpoint(tmp_path):
+    from wastegan.seg.toy import write_toy_dataset
+    from wastegan.seg.train import load_preset, train_segmenter
+
+    torch.set_num_threads(1)
+    toy = write_toy_dataset(tmp_path / "toy", {"train": 8, "val": 2})
+    train_segmenter(load_preset("tiny", epochs=1), toy, tmp_path / "run", progress=False)
+    checkpoint = tmp_path / "run" / "best.pt"
+    assert checkpoint.is_file()
+    cell = build_sorting_cell(SortingCellConfig.preset("lab"), segmenter=checkpoint)
+    segmenter = cell.systems["segmenter"]
+    assert not segmenter.is_oracle
+    context = cell.diagram.CreateDefaultContext()
+    labels = segmenter.GetOutputPort("labels").Eval(segmenter.GetMyContextFromRoot(context))
+    logits = segmenter.GetOutputPort("logits").Eval(segmenter.GetMyContextFromRoot(context))
+    assert labels.shape == (cell.config.height, cell.config.width) and labels.dtype == np.uint8
+    assert logits.shape == (5, cell.config.height, cell.config.width)
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        build_sorting_cell(SortingCellConfig.preset("lab"), segmenter=tmp_path / "missing.pt")
+
+
+def test_trial_arguments_are_checked(oracle_cell):
+    with pytest.raises(ValueError, match="contaminant_class"):
+        oracle_cell.run_trial(0, contaminant_class=7)
+    with pytest.raises(ValueError, match="not both"):
+        oracle_cell.run_trial(0, contaminant_class=1, paper_only=True)
+
+
+@pytest.mark.slow
+def test_oracle_trial_on_an_easy_seed_puts_the_contaminant_in_the_bin(oracle_cell):
+    record = oracle_cell.run_trial(EASY_SEED, contaminant_class=EASY_CLASS)
+    assert isinstance(record, TrialRecord)
+    assert record.recognized and record.picked and record.predicted_class == EASY_CLASS
+    assert record.grasp_success, record.failure_reason
+    assert record.failure_reason is None and record.final_phase == "DONE"
+    contaminant = [o for o in record.scene if o["class_id"] == EASY_CLASS]
+    assert len(contaminant) == 1 and contaminant[0]["in_place_bin"]
+    assert all(record.timings[k] >= 0 for k in ("settle", "perceive", "plan", "execute"))
+    json.dumps(record.to_dict())  # JSON-ready
+    # perception ran once for the observation, not on every simulation step
+    assert oracle_cell.systems["segmenter"].evaluations == 1
+    assert oracle_cell.systems["grasp_selector"].evaluations == 1
+
+
+@pytest.mark.slow
+def test_sim_trial_cli_writes_record_montage_and_replay(tmp_path):
+    """`wastegan sim trial` end to end: stdout is the record JSON; montage and Meshcat replay are written."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from wastegan.cli import app
+
+    out = tmp_path / "trial"
+    result = CliRunner().invoke(app, ["sim", "trial", "--segmenter", "oracle", "--seed", str(EASY_SEED),
+                                      "--class", "metal", "--out", str(out), "--html", str(tmp_path / "r.html")])
+    assert result.exit_code == 0, result.output
+    record = json.loads((out / "record.json").read_text())
+    assert record["seed"] == EASY_SEED and record["contaminant_class"] == 3
+    assert (out / "montage.png").stat().st_size > 1000
+    html = (tmp_path / "r.html").read_text()
+    assert "<html" in html.lower() and len(html) > 100_000

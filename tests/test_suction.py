@@ -1,0 +1,106 @@
+"""Suction model: lifts a light flat object; fails on a heavy one and on strongly curved surfaces."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.geometry import AddContactMaterial, Box, Cylinder, HalfSpace, ProximityProperties, Sphere
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.multibody.tree import FixedOffsetFrame, PdControllerGains, PrismaticJoint, SpatialInertia
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from drake_systems.suction import SuctionParams, SuctionSystem, add_suction_cup
+
+
+def _contact():
+    props = ProximityProperties()
+    AddContactMaterial(dissipation=10.0, point_stiffness=5e3, friction=CoulombFriction(0.6, 0.5), properties=props)
+    return props
+
+
+def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None):
+    """A cup on a vertical PD-driven carriage descends onto the object, sucks, lifts 0.15 m.
+    Returns (lift of the object in m, last seal quality, attached body output)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"),
+                                           builder)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(), HalfSpace(), "floor", _contact())
+    rig = plant.AddModelInstance("rig")
+    carriage = plant.AddRigidBody("carriage", rig, SpatialInertia.SolidBoxWithMass(1.0, 0.05, 0.05, 0.05))
+    joint = plant.AddJoint(PrismaticJoint("z", plant.world_frame(), carriage.body_frame(), [0, 0, 1]))
+    plant.AddJointActuator("z_motor", joint).set_controller_gains(PdControllerGains(p=2e4, d=500))
+    down = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0, 0, 0])  # cup axis pointing down
+    flange = plant.AddFrame(FixedOffsetFrame("flange", carriage.body_frame(), down))
+    cup = add_suction_cup(plant, flange, params)
+    obj = plant.AddRigidBody("object", plant.AddModelInstance("objects"),
+                             SpatialInertia.SolidSphereWithMass(mass, 0.03))
+    plant.RegisterCollisionGeometry(obj, RigidTransform(), shape, "object", _contact())
+    plant.Finalize()
+    suction = builder.AddSystem(SuctionSystem(plant, cup, robot_models=[rig]))
+    builder.Connect(scene_graph.get_query_output_port(), suction.get_query_input_port())
+    builder.Connect(suction.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
+    L = cup.params.length
+    above, touch = top_z + L + 0.03, top_z + L - 0.001
+    heights = PiecewisePolynomial.FirstOrderHold([0, 0.4, 0.8, 1.6, 2.0], np.array([[above, touch, touch, above + 0.12,
+                                                                                      above + 0.12]]))
+    carriage_source = builder.AddSystem(TrajectorySource(heights, output_derivative_order=1))
+    builder.Connect(carriage_source.get_output_port(), plant.get_desired_state_input_port(rig))
+    schedule = ([0, 0.6, 5], [[0, 1, 1]]) if release_at is None else \
+        ([0, 0.6, release_at, release_at + 0.1, 5], [[0, 1, -1, 0, 0]])  # on, blow-off pulse, off
+    vacuum = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(schedule[0], np.array(schedule[1]))))
+    builder.Connect(vacuum.get_output_port(), suction.get_command_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(plant_context, rig, [above])
+    plant.SetFreeBodyPose(plant_context, obj, X_obj)
+    Simulator(diagram, context).AdvanceTo(2.0 if release_at is None else release_at + 0.5)
+    z = plant.EvalBodyPoseInWorld(plant_context, obj).translation()[2]
+    suction_context = suction.GetMyContextFromRoot(context)
+    return (z - X_obj.translation()[2], suction.GetOutputPort("seal_quality").Eval(suction_context)[0],
+            suction.GetOutputPort("attached_body").Eval(suction_context)[0])
+
+
+def test_lifts_a_light_flat_object():
+    lift, quality, attached = lift_trial(Box(0.1, 0.1, 0.01), 0.1, RigidTransform([0, 0, 0.005]), 0.01)
+    assert lift > 0.10 and quality > 0.9 and attached >= 0
+
+
+def test_release_drops_the_object():
+    lift, _, attached = lift_trial(Box(0.1, 0.1, 0.01), 0.1, RigidTransform([0, 0, 0.005]), 0.01, release_at=1.8)
+    assert lift < 0.01 and attached < 0  # lifted 0.15 m, then released with a blow-off pulse: back down
+
+
+def test_does_not_lift_an_object_heavier_than_the_vacuum_force():
+    params = SuctionParams()
+    mass = 1.5 * params.max_force / 9.81
+    lift, _, _ = lift_trial(Box(0.1, 0.1, 0.01), mass, RigidTransform([0, 0, 0.005]), 0.01)
+    assert lift < 0.01
+
+
+@pytest.mark.parametrize("shape,X,top", [
+    (Sphere(0.012), RigidTransform([0, 0, 0.012]), 0.024),  # radius of curvature below the cup's
+    (Cylinder(0.010, 0.12), RigidTransform(RollPitchYaw(np.pi / 2, 0, 0), [0, 0, 0.010]), 0.020),  # thin rod side
+])
+def test_leaks_on_strongly_curved_surfaces(shape, X, top):
+    lift, quality, attached = lift_trial(shape, 0.02, X, top)
+    assert lift < 0.01 and quality < 0.5 and attached < 0
+
+
+def test_flat_seal_and_lip_gap_geometry():
+    """Closure is 1 within the seal tolerance and the force is pressure x area."""
+    p = SuctionParams()
+    assert p.max_force == pytest.approx(p.pressure * math.pi * p.radius**2)
+    sphere_gap = math.hypot(p.radius, 0.012) - 0.012  # lip-to-sphere distance for the curved test
+    assert sphere_gap > p.max_gap
+
+
+def test_params_are_validated():
+    with pytest.raises(ValueError, match="seal_tolerance"):
+        SuctionParams(seal_tolerance=0.01, max_gap=0.005)
+    with pytest.raises(ValueError, match="radius"):
+        SuctionParams(radius=0.0)

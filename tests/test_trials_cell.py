@@ -1,0 +1,47 @@
+"""Real sorting-cell trials (oracle segmenter) through the batch machinery: paired scenes, thumbnails."""
+
+from __future__ import annotations
+
+import pytest
+
+from drake_systems.trials.batch import run_batch
+from drake_systems.trials.cell_runner import CellTrialRunner
+from drake_systems.trials.executors import LocalExecutor
+from drake_systems.trials.protocol import build_protocol
+from drake_systems.trials.report import write_report
+from wastegan.grasp import GraspParams
+
+
+@pytest.mark.slow
+def test_real_oracle_trials_replay_the_same_scene_for_every_segmenter(tmp_path):
+    protocol = build_protocol(1, 0, seed=0)
+    runners = {
+        "default": CellTrialRunner("oracle"),
+        "small_cup": CellTrialRunner("oracle", grasp_params=GraspParams(cup_radius_m=0.01).to_dict()),
+    }
+    assert runners["default"].cache_key() == runners["small_cup"].cache_key()  # one cell serves both
+    with LocalExecutor(workers=1, time_budget_s=300) as executor:
+        rows = run_batch(runners, protocol, tmp_path, executor, progress=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"], [r["error"] for r in rows]
+    a, b = rows
+    assert a["scene_seed"] == b["scene_seed"] == protocol[0].scene_seed
+    initial = [[(o["class_id"], o["mesh_seed"], o["initial_position"]) for o in r["scene"]] for r in rows]
+    assert initial[0] == initial[1]  # paired replay: the identical settled scene
+    assert sum(o["class_id"] == protocol[0].contaminant_class for o in a["scene"]) == 1
+    assert a["picked"] and a["recognized"]  # ground-truth masks put the grasp on the contaminant
+    assert b["build_s"] == 0.0  # the second segmenter name reused the worker's cell
+    assert b["grasp_params"]["cup_radius_m"] == 0.01
+    assert all((tmp_path / r["thumbnail"]).is_file() for r in rows)
+    summary = write_report(rows, tmp_path)
+    assert summary["segmenters"]["default"]["a_c"]["k"] == 1
+    assert (tmp_path / "summary.md").is_file() and summary["files"]["montages"]
+
+
+def test_explicit_grasp_params_drive_the_planner_offsets():
+    params = GraspParams(approach_offset_m=0.12, descend_offset_m=0.02)
+    runner = CellTrialRunner("oracle", grasp_params=params.to_dict())
+    planner = runner._config(runner._params()).planner
+    assert (planner.approach_offset, planner.descend_offset) == (0.12, 0.02)
+    default = CellTrialRunner("oracle")
+    assert default._params() is None
+    assert default._config(None).planner == type(planner)()  # the cell's own defaults untouched

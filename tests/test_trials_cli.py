@@ -1,0 +1,41 @@
+"""``wastegan sim trials`` / ``sim tune`` argument checking (clear errors before anything runs)."""
+
+from __future__ import annotations
+
+import pytest
+from typer.testing import CliRunner
+
+from wastegan.cli.main import app
+from wastegan.cli.sim_batch import parse_segmenters
+
+cli = CliRunner()
+
+
+def test_parse_segmenters(tmp_path):
+    ckpt = tmp_path / "noaug.pt"
+    ckpt.write_bytes(b"x")
+    assert parse_segmenters(["gt=oracle", f"a={ckpt}", "oracle", str(ckpt)]) == {
+        "gt": "oracle", "a": str(ckpt), "oracle": "oracle", "noaug": str(ckpt)}
+    with pytest.raises(ValueError, match="given twice"):
+        parse_segmenters(["a=oracle", "a=oracle"])
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        parse_segmenters(["a=missing.pt"])
+    with pytest.raises(ValueError, match="NAME=CKPT"):
+        parse_segmenters(["=oracle"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["sim", "trials", "--segmenter", "a=nope.pt", "--out", "{out}"], "checkpoint not found: nope.pt"),
+        (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--address", "x:1"], "--address"),
+        (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--executor", "dask"], "--executor"),
+        (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--grasp-params", "no.yaml"], "no.yaml"),
+        (["sim", "tune", "--segmenter", "nope.pt", "--trials", "2", "--out", "{out}"], "nope.pt"),
+    ],
+)
+def test_bad_arguments_exit_2_with_a_clear_error(tmp_path, args, message):
+    result = cli.invoke(app, [a.format(out=tmp_path / "out") for a in args])
+    assert result.exit_code == 2, result.output
+    assert "error:" in result.output and message in result.output
+    assert not (tmp_path / "out" / "results.jsonl").exists()

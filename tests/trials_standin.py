@@ -1,0 +1,77 @@
+"""A cheap deterministic trial runner for testing the batch machinery without Drake.
+
+Outcomes are a pure function of (scene seed, skill), so any executor must reproduce them exactly.
+Selected runs crash, hang (for the time budget) or kill their own worker process.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drake_systems.trials.protocol import RunSpec
+from wastegan.atomic import write_png
+
+
+@dataclass
+class StandInRunner:
+    skill: float = 0.7
+    crash_runs: tuple[str, ...] = ()
+    hang_runs: tuple[str, ...] = ()
+    die_runs: tuple[str, ...] = ()
+    delay_s: float = 0.0
+    build_log: str | None = None  # a file that gets one line per cell build (to count builds)
+    grasp_params: dict = field(default_factory=dict)  # when given, outcomes depend on these instead
+
+    def cache_key(self) -> str:
+        return f"standin:{self.skill}:{sorted(self.grasp_params.items())}"
+
+    def describe(self) -> dict:
+        return {"runner": "standin", "skill": self.skill, "grasp_params": self.grasp_params}
+
+    def _rates(self) -> tuple[float, float]:
+        """(recognition probability, paper pick probability)."""
+        if not self.grasp_params:
+            return self.skill, 1.0 - self.skill
+        p = self.grasp_params
+        return min(1.0, 0.2 + 30 * p["cup_radius_m"]), 1.0 - p["threshold"] if p["score_type"] == "softmax" else 0.5
+
+    def build(self) -> dict:
+        if self.build_log:
+            with open(self.build_log, "a") as f:
+                f.write(f"{os.getpid()}\n")
+        return {"pid": os.getpid()}
+
+    def run(self, cell: dict, run: RunSpec, thumbnail: Path | None) -> dict:
+        if run.run_id in self.crash_runs:
+            raise RuntimeError(f"stand-in crash on {run.run_id}")
+        if run.run_id in self.hang_runs:
+            time.sleep(3600)
+        if run.run_id in self.die_runs:
+            os._exit(3)
+        time.sleep(self.delay_s)
+        rng = np.random.default_rng([run.scene_seed, 17])
+        scene = {"objects": int(rng.integers(5, 15)), "pose": rng.uniform(-1, 1, size=3).round(6).tolist()}
+        skill_draws = np.random.default_rng([run.scene_seed, int(self.skill * 1000)]).uniform(size=3)
+        recognition, false_pick = self._rates()
+        if run.paper_only:
+            picked = bool(skill_draws[0] < false_pick)
+            recognized = grasped = None
+        else:
+            recognized = bool(skill_draws[0] < recognition)
+            grasped = bool(recognized and skill_draws[1] < 0.9)
+            picked = True
+        if thumbnail is not None:
+            write_png(thumbnail, np.full((8, 8, 3), 255 if (grasped or not picked) else 0, dtype=np.uint8))
+        return {
+            "recognized": recognized,
+            "grasp_success": grasped,
+            "picked": picked,
+            "predicted_class": run.contaminant_class if recognized else None,
+            "failure_reason": None if (grasped or (run.paper_only and not picked)) else "missed",
+            "scene": scene,
+        }
