@@ -91,3 +91,38 @@ def generate(
     speed = f", {result['seconds_per_sample']:.3f} s/sample" if result["seconds_per_sample"] else ""
     print(f"{result['written']} written, {result['skipped']} already there{speed}")
     wrote("synthetic dataset", result["root"])
+
+
+@app.command("quality")
+@user_errors
+def quality(
+    real: Path = typer.Option(..., "--real", help="Real dataset ROOT (its --real-split, default test)."),
+    features: Path = typer.Option(..., "--features",
+                                  help="Segmenter checkpoint (best.pt) trained on the real data: its encoder "
+                                       "gives the features."),
+    out: Path = typer.Option(..., "--out", help="JSON file to write."),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="GAN checkpoint.pt to sample from."),
+    synthetic: Path | None = typer.Option(None, "--synthetic", help="Or: a dataset ROOT (generated, or real for "
+                                                                     "a reference value)."),
+    n: int = typer.Option(1000, "--n", help="Images per set at most (the GAN draws exactly N)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of crops, GAN samples and KID subsets."),
+    real_split: str = typer.Option("test", "--real-split", help="Split of --real."),
+    synthetic_split: str = typer.Option("train", "--synthetic-split", help="Split of --synthetic."),
+    resolution: int | None = typer.Option(None, "--resolution",
+                                          help="Crop size (default: the GAN's resolution, else the segmenter's)."),
+    subsets: int = typer.Option(100, "--subsets", help="Random subsets KID is averaged over."),
+    subset_size: int = typer.Option(1000, "--subset-size", help="Images per subset (capped at the set sizes)."),
+) -> None:
+    """KID between real frames and GAN samples, on features of a segmenter trained here (no downloads)."""
+    from wastegan.atomic import write_json
+    from wastegan.gan.quality import measure_kid
+
+    result = measure_kid(real_root=real, features=features, checkpoint=checkpoint, synthetic_root=synthetic,
+                         real_split=real_split, synthetic_split=synthetic_split, n=n, seed=seed,
+                         resolution=resolution, n_subsets=subsets, subset_size=subset_size)
+    print(f"KID {result['kid']:.4g} ± {result['kid_std']:.3g} ({result['n_real']} real vs {result['n_fake']} "
+          f"generated, {result['n_subsets']} subsets of {result['subset_size']}, {result['resolution']}²); "
+          f"features: {result['features']['network']} ({result['features']['layer']}, "
+          f"d={result['features']['feature_dim']})")
+    write_json(out, result)
+    wrote("quality", out)

@@ -1,0 +1,561 @@
+"""Collect the outputs of benchmarks/study/reproduce.sh into RESULTS.md, results.json and figures/.
+
+    collect_results.py select --work WORK              -> WORK/selection.json (segmenters for the robot trials)
+    collect_results.py report --work WORK --docs DOCS  -> DOCS/RESULTS.md, DOCS/results.json, DOCS/figures/
+
+Selection rule (fixed before any test number is looked at): for each of wasteGAN and semanticGAN, the
+ratio > 0 with the highest mean VALIDATION mIoU over the sweep's seeds (ties: the smaller ratio); the
+robot trials use that ratio's checkpoint of the first seed, and no-aug is the real-only cell of the
+first seed. Every sentence of the findings section is derived from the measured numbers; differences
+in mIoU are paired by seed (each seed's augmented cells against the same seed's real-only cell) and
+called distinguishable from noise only when the 95% t-interval over seeds excludes zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats as scipy_stats
+
+from wastegan.atomic import write_json, write_text
+from wastegan.classes import CLASS_NAMES
+from wastegan.data.layout import DatasetError, list_frames
+from wastegan.data.stats import class_frequencies, plot_class_frequencies
+from wastegan.seg.sweep import PRIMARY_TEST, REAL_ONLY, aggregate, plot_miou_vs_ratio
+
+# The paper's own numbers (Bacchin et al., WasteGAN): mean mIoU gains and Table I.
+PAPER_MIOU_GAIN_VS_REAL = 5.8          # mIoU points, wasteGAN-augmented vs real-only, on average
+PAPER_MIOU_GAIN_VS_SEMANTICGAN = 2.2   # mIoU points, wasteGAN vs semanticGAN augmentation, on average
+PAPER_TABLE_I = {"no_aug": {"a_c": 0.44, "a_g": 0.29, "fpr": 0.3},
+                 "semanticgan": {"a_c": 0.32, "a_g": 0.18, "fpr": 0.7},
+                 "wastegan": {"a_c": 0.45, "a_g": 0.35, "fpr": 0.2}}
+ROLE_LABELS = {"no_aug": "no augmentation", "wastegan": "wasteGAN (best ratio)",
+               "semanticgan": "semanticGAN (best ratio)", "oracle": "oracle (ground-truth masks)"}
+METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
+ALPHA = 0.05
+
+
+# --- reading the sweep --------------------------------------------------------------------------------
+
+def load_cells(sweep: Path) -> list[dict[str, Any]]:
+    """Every finished sweep cell (its test.json), whichever sweep invocation produced it."""
+    return [json.loads(p.read_text()) for p in sorted(sweep.glob("cells/*/*/ratio_*/seed_*/test.json"))]
+
+
+def seed_values(cells: list[dict], source: str, ratio: float, key) -> dict[int, float]:
+    """{seed: value} of the cells of one (source, ratio); ``key(cell)`` picks the value (None = skip)."""
+    out = {}
+    for c in cells:
+        if c["source"] == source and math.isclose(c["ratio"], ratio):
+            v = key(c)
+            if v is not None:
+                out[c["seed"]] = float(v)
+    return out
+
+
+def test_miou(test: str):
+    return lambda c: (c["metrics"].get(test) or {}).get("miou")
+
+
+def val_miou(c: dict) -> float | None:
+    return c.get("val_miou")
+
+
+def paired_gain(cells: list[dict], a: str, b: str, ratios: list[float], test: str) -> dict[str, Any] | None:
+    """Mean over ratios > 0 of mIoU(a, r) − mIoU(b, r), computed per seed, then mean ± 95% t-interval over
+    seeds; b may be REAL_ONLY (its ratio-0 cell of the same seed). In mIoU points (× 100)."""
+    per_seed: dict[int, list[float]] = {}
+    for r in (r for r in ratios if r > 0):
+        va = seed_values(cells, a, r, test_miou(test))
+        vb = seed_values(cells, b, 0.0 if b == REAL_ONLY else r, test_miou(test))
+        for seed in va.keys() & vb.keys():
+            per_seed.setdefault(seed, []).append(100.0 * (va[seed] - vb[seed]))
+    if not per_seed:
+        return None
+    values = np.array([np.mean(v) for _, v in sorted(per_seed.items())])
+    n = len(values)
+    mean = float(values.mean())
+    result = {"a": a, "b": b, "test": test, "mean_points": mean, "seeds": sorted(per_seed), "n_seeds": n,
+              "per_seed_points": values.tolist(), "std_points": float(values.std(ddof=1)) if n > 1 else None,
+              "ci95_points": None, "p_value": None}
+    if n > 1:
+        sem = values.std(ddof=1) / math.sqrt(n)
+        half = float(scipy_stats.t.ppf(0.975, n - 1) * sem)
+        result["ci95_points"] = [mean - half, mean + half]
+        result["p_value"] = float(scipy_stats.ttest_1samp(values, 0.0).pvalue) if sem > 0 else None
+    return result
+
+
+def select(work: Path) -> dict[str, Any]:
+    """The robot-trial segmenters by the rule of the module docstring; writes WORK/selection.json."""
+    study = json.loads((work / "study.json").read_text())
+    cells = load_cells(work / "sweep")
+    seeds = study["seeds"]
+    first = seeds[0]
+
+    def checkpoint(source: str, ratio: float) -> str:
+        have = sorted(c["seed"] for c in cells if c["source"] == source and math.isclose(c["ratio"], ratio))
+        if not have:
+            raise SystemExit(f"error: no finished sweep cell for {source} at ratio {ratio:g} in {work / 'sweep'}")
+        seed = first if first in have else have[0]
+        cell = next(c for c in cells if c["source"] == source and math.isclose(c["ratio"], ratio)
+                    and c["seed"] == seed)
+        return str(Path(cell["run"]) / "best.pt")
+
+    roles: dict[str, Any] = {"no_aug": {"source": REAL_ONLY, "ratio": 0.0, "trial_name": "no_aug",
+                                        "checkpoint": checkpoint(REAL_ONLY, 0.0)}}
+    candidates = {}
+    for source in ("wastegan", "semanticgan"):
+        if source not in study["gans"]:
+            continue
+        table = {r: seed_values(cells, source, r, val_miou) for r in study["ratios"] if r > 0}
+        means = {r: float(np.mean(list(v.values()))) for r, v in table.items() if v}
+        if not means:
+            raise SystemExit(f"error: no finished sweep cell with a validation mIoU for {source}")
+        best = max(sorted(means), key=lambda r: means[r])  # sorted + strict max: ties go to the smaller ratio
+        candidates[source] = {f"{r:g}": {"val_miou_mean": m, "n_seeds": len(table[r])} for r, m in means.items()}
+        roles[source] = {"source": source, "ratio": best, "trial_name": f"{source}_r{best:g}",
+                         "checkpoint": checkpoint(source, best), "val_miou_mean": means[best]}
+    roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle"}
+    selection = {"rule": "per source, the ratio > 0 with the highest mean validation mIoU over seeds (ties: the "
+                         "smaller ratio); the checkpoint of the first seed at that ratio; no-aug = the real-only "
+                         "cell of the first seed. No test split is used.",
+                 "first_seed": first, "roles": roles, "candidates": candidates}
+    write_json(work / "selection.json", selection)
+    for name, role in roles.items():
+        print(f"{name:12s} -> {role['trial_name']}: {role['checkpoint']}")
+    return selection
+
+
+# --- the report ---------------------------------------------------------------------------------------
+
+def read_json(path: Path) -> Any:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def timings(work: Path) -> dict[str, float]:
+    """Seconds per stage, summed over every invocation that ran it (resumed stages add up)."""
+    total: dict[str, float] = {}
+    path = work / "timings.jsonl"
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                total[row["stage"]] = total.get(row["stage"], 0.0) + float(row["seconds"])
+    return total
+
+
+def fmt_seconds(s: float | None) -> str:
+    if s is None:
+        return "n/a"
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def fmt_rate(rate: dict | None) -> str:
+    if not rate or not rate.get("n"):
+        return "n/a"
+    return f"{rate['value']:.2f} [{rate['low']:.2f}, {rate['high']:.2f}] ({rate['k']}/{rate['n']})"
+
+
+def copy_figure(src: Path, figures: Path, name: str) -> str | None:
+    """Copy ``src`` to figures/name; returns the link relative to RESULTS.md (None when absent)."""
+    if not src.is_file():
+        return None
+    figures.mkdir(parents=True, exist_ok=True)
+    tmp = figures / f".{name}.tmp"
+    shutil.copyfile(src, tmp)
+    tmp.replace(figures / name)
+    return f"figures/{name}"
+
+
+def data_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
+    plant, lab = work / "data" / "plant", work / "data" / "lab"
+    counts = {}
+    for label, root, split in (("plant train", plant, "train"), ("plant val", plant, "val"),
+                               ("plant test", plant, "test"), ("lab test", lab, "test")):
+        try:
+            counts[label] = len(list_frames(root, split))
+        except DatasetError:
+            counts[label] = 0
+    series = {}
+    for label, root, split in (("plant train (real)", plant, "train"), ("plant test", plant, "test"),
+                               ("lab test", lab, "test")):
+        if counts[label.split(" (")[0]]:
+            series[label] = class_frequencies(root, (split,))
+    for gan in study["gans"]:
+        root = work / "synthetic" / gan
+        if (root / "train").is_dir():
+            series[gan] = class_frequencies(root, ("train",))
+    figure = None
+    if series:
+        figures.mkdir(parents=True, exist_ok=True)
+        plot_class_frequencies(series, figures / "class_frequencies.png",
+                               title="class pixel frequency: real splits vs each synthetic set")
+        figure = "figures/class_frequencies.png"
+    return {"frames": counts, "class_frequencies": {k: v["frequencies"] for k, v in series.items()},
+            "figure": figure}
+
+
+def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path) -> dict[str, Any]:
+    rows = []
+    reference = read_json(work / "quality" / "real_train.json")
+    for gan in study["gans"]:
+        run = work / "gan" / gan
+        summary = read_json(run / "summary.json") or {}
+        quality = read_json(work / "quality" / f"{gan}.json") or {}
+        grids = sorted((run / "samples").glob("step_*.png"))
+        rows.append({
+            "gan": gan, "steps": summary.get("steps"), "seconds_per_step": summary.get("seconds_per_step"),
+            "train_seconds": times.get(f"gan_train_{gan}"),
+            "generate_seconds": times.get(f"gan_generate_{gan}"),
+            "kid": quality.get("kid"), "kid_std": quality.get("kid_std"),
+            "perceptual_backbone": summary.get("perceptual_backbone"),
+            "sample_grid": copy_figure(grids[-1], figures, f"gan_{gan}_samples.png") if grids else None,
+            "sample_grid_step": int(grids[-1].stem.split("_")[1]) if grids else None,
+        })
+    features = None
+    for gan in [*study["gans"], "real_train"]:
+        q = read_json(work / "quality" / f"{gan}.json")
+        if q:
+            features = {**q["features"], "resolution": q["resolution"], "n_subsets": q["n_subsets"],
+                        "subset_size": q["subset_size"], "definition": q["definition"]}
+            break
+    return {"rows": rows, "reference_kid": None if not reference else
+            {"kid": reference["kid"], "kid_std": reference["kid_std"]}, "features": features}
+
+
+def segmentation_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
+    cells = load_cells(work / "sweep")
+    record = read_json(work / "sweep" / "sweep.json") or {"tests": {PRIMARY_TEST: ""}}
+    tests = list(record["tests"])
+    rows_by_test = {t: aggregate(cells, t) for t in tests}
+    plots = {}
+    for t, rows in rows_by_test.items():
+        if rows:
+            name = "miou_vs_ratio.png" if t == PRIMARY_TEST else f"miou_vs_ratio_{t}.png"
+            where = "plant test" if t == PRIMARY_TEST else f"{t} test"
+            figures.mkdir(parents=True, exist_ok=True)
+            plot_miou_vs_ratio(rows, figures / name, f"mIoU vs synthetic ratio ({where}; mean ± std over seeds)")
+            plots[t] = f"figures/{name}"
+    val_rows = []
+    for source in [REAL_ONLY, *study["gans"]]:
+        for r in ([0.0] if source == REAL_ONLY else [r for r in study["ratios"] if r > 0]):
+            v = seed_values(cells, source, r, val_miou)
+            if v:
+                arr = np.array(list(v.values()))
+                val_rows.append({"source": source, "ratio": r, "val_miou_mean": float(arr.mean()),
+                                 "val_miou_std": float(arr.std(ddof=1)) if len(arr) > 1 else 0.0, "n": len(arr)})
+    gains = {}
+    for t in tests:
+        pairs = [("wastegan", REAL_ONLY), ("semanticgan", REAL_ONLY), ("wastegan", "semanticgan")]
+        pairs += [("wastegan", g) for g in study["gans"] if g not in ("wastegan", "semanticgan")]
+        pairs += [(g, REAL_ONLY) for g in study["gans"] if g not in ("wastegan", "semanticgan")]
+        gains[t] = [g for a, b in pairs if a in study["gans"] and (b == REAL_ONLY or b in study["gans"])
+                    for g in [paired_gain(cells, a, b, study["ratios"], t)] if g is not None]
+    return {"tests": tests, "summary": rows_by_test, "val": val_rows, "gains": gains, "plots": plots,
+            "n_cells": len(cells), "train_seconds": sum(c.get("train_seconds") or 0.0 for c in cells)}
+
+
+def find_gain(seg: dict, test: str, a: str, b: str) -> dict | None:
+    return next((g for g in seg["gains"].get(test, []) if g["a"] == a and g["b"] == b), None)
+
+
+# --- sentences from numbers -------------------------------------------------------------------------------
+
+def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
+    if g is None:
+        return f"{what}: not measured (no paired cells)."
+    seeds = f"{g['n_seeds']} seed{'s' if g['n_seeds'] != 1 else ''}"
+    text = f"{what}: {g['mean_points']:+.1f} mIoU points on average over the ratios > 0 ({seeds}"
+    if g["ci95_points"] is not None:
+        lo, hi = g["ci95_points"]
+        text += f", 95% CI [{lo:+.1f}, {hi:+.1f}])"
+    else:
+        text += ", so no seed-noise estimate)"
+    if paper is not None:
+        text += f"; the paper reports {paper:+.1f}"
+    if g["ci95_points"] is None:
+        verdict = "with one seed the sign cannot be told from training noise"
+    elif g["ci95_points"][0] > 0:
+        verdict = "a gain larger than the seed-to-seed noise"
+    elif g["ci95_points"][1] < 0:
+        verdict = "a loss larger than the seed-to-seed noise"
+    else:
+        verdict = "not distinguishable from seed-to-seed noise"
+    agree = ""
+    if paper is not None and g["ci95_points"] is not None:
+        if g["ci95_points"][0] > 0:
+            agree = (" — the same direction as the paper" + (", and the paper's value lies inside the interval"
+                     if g["ci95_points"][0] <= paper <= g["ci95_points"][1] else
+                     f", but {'smaller' if g['mean_points'] < paper else 'larger'} than its value"))
+        elif g["ci95_points"][1] < 0:
+            agree = " — this DISAGREES with the paper's direction"
+        else:
+            agree = (" — so this run does not reproduce the paper's gain"
+                     if paper > 0 and g["ci95_points"][1] < paper else " — consistent with the paper's value")
+    return f"{text}: {verdict}{agree}."
+
+
+def describe_trials(trials: dict | None, selection: dict | None) -> list[str]:
+    if not trials or not selection:
+        return ["Robot trials: not run yet."]
+    segs = trials["segmenters"]
+    names = {role: r["trial_name"] for role, r in selection["roles"].items() if r["trial_name"] in segs}
+    out = []
+    for metric, label in METRIC_LABELS.items():
+        roles = [r for r in ("no_aug", "semanticgan", "wastegan") if r in names and segs[names[r]][metric]["n"]]
+        if len(roles) < 2:
+            continue
+        sign = 1.0 if metric != "fpr" else -1.0  # "better" = higher A_C/A_G, lower FPR
+        ours = {r: sign * segs[names[r]][metric]["value"] for r in roles}
+        paper = {r: sign * PAPER_TABLE_I[r][metric] for r in roles}
+        values = ", ".join(f"{r} {segs[names[r]][metric]['value']:.2f}" for r in sorted(roles, key=lambda r: -ours[r]))
+        pairs = [(a, b) for a in roles for b in roles if paper[a] > paper[b]]  # the paper's strict orderings
+        reversed_ = [(a, b) for a, b in pairs if ours[a] < ours[b]]
+        tied = [(a, b) for a, b in pairs if ours[a] == ours[b]]
+        if reversed_:
+            verdict = "DISAGREES with the paper: here " + ", ".join(f"{b} beats {a}" for a, b in reversed_)
+        elif tied:
+            verdict = "does not separate what the paper separates (" + ", ".join(
+                f"{a} vs {b}" for a, b in tied) + " tie here)"
+        else:
+            verdict = "has the paper's ranking"
+        out.append(f"{label} ({'higher' if sign > 0 else 'lower'} is better; best first): {values} — "
+                   f"{verdict}; the paper: " + ", ".join(f"{r} {PAPER_TABLE_I[r][metric]:.2f}" for r in
+                                                          sorted(roles, key=lambda r: -paper[r])) + ".")
+    for a, b in (("wastegan", "no_aug"), ("wastegan", "semanticgan")):
+        if a not in names or b not in names:
+            continue
+        comp = next((c for c in trials["comparisons"] if {c["a"], c["b"]} == {names[a], names[b]}), None)
+        if comp is None:
+            continue
+        parts = []
+        for metric, label in METRIC_LABELS.items():
+            c = comp[metric]
+            if c["difference"] is None:
+                continue
+            diff = c["difference"] if comp["a"] == names[a] else -c["difference"]
+            sig = "significant" if c["p_value"] is not None and c["p_value"] < ALPHA else "not significant"
+            parts.append(f"{label} {100 * diff + 0.0:+.0f} pp (exact McNemar p = {c['p_value']:.3g}, {sig}, "
+                         f"{c['n_pairs']} paired runs)")
+        if parts:
+            out.append(f"{a} vs {b}: " + "; ".join(parts) + ".")
+    if "oracle" in names and "wastegan" in names:
+        o, w = segs[names["oracle"]]["a_g"], segs[names["wastegan"]]["a_g"]
+        if o["n"] and w["n"]:
+            out.append(f"The oracle (ground-truth masks) reaches A_G {o['value']:.2f} against {w['value']:.2f} for "
+                       f"wasteGAN, a gap of {o['value'] - w['value']:+.2f} that perception accounts for; the "
+                       f"oracle's own misses ({1 - o['value']:.2f} of its runs) are grasping/transport failures "
+                       f"of the cell.")
+    return out
+
+
+def findings(study: dict, gans: dict, seg: dict, trials: dict | None, selection: dict | None) -> list[str]:
+    out = [f"Scale of this run: GANs and segmenters at {study['resolution']}² (the paper: 256²), "
+           f"{study['gan_steps']} GAN steps of batch {study['gan_batch']}, {study['frames']['plant_train']} labeled "
+           f"plant frames, segmenter preset `{study['seg_preset']}` for {study['seg_epochs']} epoch(s), seeds "
+           f"{', '.join(map(str, study['seeds']))}, ratios {', '.join(f'{r:g}' for r in study['ratios'])}, "
+           f"{study['trial_runs']} + {study['paper_only_runs']} robot runs per segmenter (scale '{study['scale']}')."]
+    t = PRIMARY_TEST
+    out.append(describe_gain(find_gain(seg, t, "wastegan", REAL_ONLY), "wasteGAN augmentation vs real-only "
+                             "(plant test)", PAPER_MIOU_GAIN_VS_REAL))
+    out.append(describe_gain(find_gain(seg, t, "wastegan", "semanticgan"), "wasteGAN vs semanticGAN augmentation "
+                             "(plant test)", PAPER_MIOU_GAIN_VS_SEMANTICGAN))
+    for test in seg["tests"]:
+        if test != t:
+            out.append(describe_gain(find_gain(seg, test, "wastegan", REAL_ONLY),
+                                     f"wasteGAN augmentation vs real-only ({test} test, domain shift)", None))
+    for g in study["gans"]:
+        if g not in ("wastegan", "semanticgan"):
+            out.append(describe_gain(find_gain(seg, t, "wastegan", g),
+                                     f"full wasteGAN vs the {g} ablation (plant test; positive = the ingredient "
+                                     f"helps)", None))
+    rows = [r for r in gans["rows"] if r["kid"] is not None]
+    if rows:
+        ranked = sorted(rows, key=lambda r: r["kid"])
+        text = "KID (lower is closer to plant test): " + ", ".join(
+            f"{r['gan']} {1000 * r['kid']:.1f} ± {1000 * r['kid_std']:.1f}" for r in ranked) + " (×10⁻³)"
+        ref = gans["reference_kid"]
+        if ref:
+            text += (f"; real train frames vs plant test give {1000 * ref['kid']:.1f} ± {1000 * ref['kid_std']:.1f}, "
+                     f"the floor for this feature network")
+            overlapping = [r["gan"] for r in ranked if r["kid"] - 2 * r["kid_std"] <= ref["kid"] + 2 * ref["kid_std"]]
+            text += (f"; {', '.join(overlapping)} within two std of it" if overlapping
+                     else "; every GAN is clearly farther from the real data than the real frames are")
+        out.append(text + ".")
+        for w, s in (("wastegan", "semanticgan"),):
+            rw = next((r for r in rows if r["gan"] == w), None)
+            rs = next((r for r in rows if r["gan"] == s), None)
+            if rw and rs:
+                gap = abs(rw["kid"] - rs["kid"]) > 2 * math.hypot(rw["kid_std"], rs["kid_std"])
+                closer = w if rw["kid"] < rs["kid"] else s
+                out.append(f"By KID, {closer} is closer to the real data"
+                           + (" (by more than twice the subset spread)." if gap else
+                              ", but within the subset spread of the other."))
+    if selection:
+        for source in ("wastegan", "semanticgan"):
+            role = selection["roles"].get(source)
+            if role:
+                out.append(f"Best {source} ratio by validation mIoU: {role['ratio']:g} "
+                           f"(mean val mIoU {role['val_miou_mean']:.3f}); this is the segmenter used on the robot.")
+    out += describe_trials(trials, selection)
+    return out
+
+
+# --- Markdown -----------------------------------------------------------------------------------------------
+
+def markdown(study, times, data, gans, seg, selection, trials, bars, found) -> str:
+    lines = ["# Results: the paper's evaluation on the embedded benchmark", "",
+             f"Produced by `{study['command']}` (benchmarks/study/reproduce.sh) and collected by "
+             "benchmarks/study/collect_results.py; machine-readable copy: [results.json](results.json).", "",
+             f"**Scale**: {found[0].removeprefix('Scale of this run: ')}", "",
+             "## What this shows / where it disagrees", ""]
+    lines += [f"- {s}" for s in found[1:]]
+    lines += ["", "## Data", "", "| split | frames |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in data["frames"].items()]
+    lines += ["", f"Synthetic pairs per GAN: {study['synthetic_pairs']}.", ""]
+    if data["figure"]:
+        lines += [f"![class frequencies]({data['figure']})", ""]
+    lines += ["| set | " + " | ".join(CLASS_NAMES) + " |", "|---|" + "---|" * len(CLASS_NAMES)]
+    for label, freqs in data["class_frequencies"].items():
+        lines.append(f"| {label} | " + " | ".join(f"{freqs[c]:.4f}" for c in CLASS_NAMES) + " |")
+    feat = gans["features"]
+    lines += ["", "## GANs", ""]
+    if feat:
+        lines += [f"KID: {feat['definition']}; {feat['n_subsets']} subsets of {feat['subset_size']} images at "
+                  f"{feat['resolution']}², against plant test. Features: {feat['network']} ({feat['layer']}, "
+                  f"d = {feat['feature_dim']}), trained on the real plant frames only — not Inception, so values "
+                  f"are comparable within this study only.", ""]
+    lines += ["| GAN | steps | s/step | training wall time | KID ×10³ | L_p backbone | samples |",
+              "|---|---|---|---|---|---|---|"]
+    for r in gans["rows"]:
+        kid = "n/a" if r["kid"] is None else f"{1000 * r['kid']:.2f} ± {1000 * r['kid_std']:.2f}"
+        sps = "n/a" if r["seconds_per_step"] is None else f"{r['seconds_per_step']:.2f}"
+        grid = f"![{r['gan']}]({r['sample_grid']})" if r["sample_grid"] else "n/a"
+        lines.append(f"| {r['gan']} | {r['steps']} | {sps} | {fmt_seconds(r['train_seconds'])} | {kid} | "
+                     f"{r['perceptual_backbone']} | {grid} |")
+    ref = gans["reference_kid"]
+    if ref:
+        lines.append(f"| *real train frames (reference)* | — | — | — | {1000 * ref['kid']:.2f} ± "
+                     f"{1000 * ref['kid_std']:.2f} | — | — |")
+    lines += ["", "Sample grids: images on top, their generated masks (class colours) below, from the EMA "
+              "generator at the last step.", "", "## Segmentation: mIoU versus synthetic ratio", ""]
+    lines += [f"{seg['n_cells']} cells (one segmenter each, trained from scratch), "
+              f"{fmt_seconds(seg['train_seconds'])} of training in total. mIoU over the 5 classes, mean ± sample "
+              "std over seeds; Δ vs the real-only cell.", ""]
+    for test in seg["tests"]:
+        where = "plant test" if test == PRIMARY_TEST else f"{test} test"
+        lines += [f"### {where}", ""]
+        if test in seg["plots"]:
+            lines += [f"![mIoU vs ratio, {where}]({seg['plots'][test]})", ""]
+        lines += ["| source | ratio | mIoU | Δ vs real-only | seeds | " + " | ".join(CLASS_NAMES) + " |",
+                  "|---|---|---|---|---|" + "---|" * len(CLASS_NAMES)]
+        for r in seg["summary"][test]:
+            d = r["delta_vs_real_only"]
+            delta = "—" if r["source"] == REAL_ONLY or d is None else f"{100 * d:+.1f}"
+            ious = " | ".join("n/a" if r["iou_mean"][c] is None else f"{r['iou_mean'][c]:.3f}" for c in CLASS_NAMES)
+            lines.append(f"| {r['source']} | {r['ratio']:g} | {r['miou_mean']:.3f} ± {r['miou_std']:.3f} | "
+                         f"{delta} | {r['n']} | {ious} |")
+        lines += ["", "| comparison (paired by seed, mean over ratios > 0) | mIoU points | 95% CI | seeds | "
+                  "paper |", "|---|---|---|---|---|"]
+        paper = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL, ("wastegan", "semanticgan"):
+                 PAPER_MIOU_GAIN_VS_SEMANTICGAN}
+        for g in seg["gains"].get(test, []):
+            ci = "n/a (1 seed)" if g["ci95_points"] is None else \
+                f"[{g['ci95_points'][0]:+.1f}, {g['ci95_points'][1]:+.1f}]"
+            p = paper.get((g["a"], g["b"])) if test == PRIMARY_TEST else None
+            lines.append(f"| {g['a']} − {g['b']} | {g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
+                         f"{'—' if p is None else f'{p:+.1f}'} |")
+        lines.append("")
+    lines += ["### Validation mIoU (used to pick the robot segmenters)", "",
+              "| source | ratio | val mIoU | seeds |", "|---|---|---|---|"]
+    lines += [f"| {r['source']} | {r['ratio']:g} | {r['val_miou_mean']:.3f} ± {r['val_miou_std']:.3f} | {r['n']} |"
+              for r in seg["val"]]
+    lines += ["", "## Robot trials (the paper's Table I)", ""]
+    if selection:
+        lines += [f"Selection: {selection['rule']}", ""]
+    if trials:
+        segs = trials["segmenters"]
+        lines += [f"{study['trial_runs']} contaminant + {study['paper_only_runs']} paper-only runs per segmenter on "
+                  "the same scenes; rates with Wilson 95% intervals and counts; paper values in the last columns.",
+                  "", "| segmenter | trial name | A_C | A_G | FPR | paper A_C / A_G / FPR |",
+                  "|---|---|---|---|---|---|"]
+        for role, info in (selection or {}).get("roles", {}).items():
+            s = segs.get(info["trial_name"])
+            if s is None:
+                continue
+            p = PAPER_TABLE_I.get(role)
+            paper = "—" if p is None else f"{p['a_c']:.2f} / {p['a_g']:.2f} / {p['fpr']:.2f}"
+            lines.append(f"| {ROLE_LABELS[role]} | {info['trial_name']} | {fmt_rate(s['a_c'])} | "
+                         f"{fmt_rate(s['a_g'])} | {fmt_rate(s['fpr'])} | {paper} |")
+        if bars:
+            lines += ["", f"![trial rates]({bars})"]
+        lines += ["", "Paired comparisons (same scenes; exact McNemar test on the discordant runs):", "",
+                  "| A vs B | metric | pairs | only A | only B | A − B | p |", "|---|---|---|---|---|---|---|"]
+        for comp in trials["comparisons"]:
+            for metric, label in METRIC_LABELS.items():
+                c = comp[metric]
+                diff = "n/a" if c["difference"] is None else f"{100 * c['difference']:+.1f} pp"
+                p = "n/a" if c["p_value"] is None else f"{c['p_value']:.3g}"
+                lines.append(f"| {comp['a']} vs {comp['b']} | {label} | {c['n_pairs']} | {c['only_a']} | "
+                             f"{c['only_b']} | {diff} | {p} |")
+    else:
+        lines.append("Not run yet.")
+    lines += ["", "## Wall time per stage", "", "| stage | wall time |", "|---|---|"]
+    lines += [f"| {k} | {fmt_seconds(v)} |" for k, v in times.items()]
+    lines += [f"| **total** | **{fmt_seconds(sum(times.values()))}** |", "",
+              "Times depend on the machine and its load during the run.", ""]
+    return "\n".join(lines)
+
+
+def report(work: Path, docs: Path) -> dict[str, Any]:
+    study = json.loads((work / "study.json").read_text())
+    figures = docs / "figures"
+    times = timings(work)
+    data = data_section(work, study, figures)
+    gans = gan_section(work, study, times, figures)
+    seg = segmentation_section(work, study, figures)
+    selection = read_json(work / "selection.json")
+    trials = read_json(work / "trials" / "summary.json")
+    bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
+    found = findings(study, gans, seg, trials, selection)
+    result = {"study": study, "timings_seconds": times, "data": data, "gans": gans, "segmentation": seg,
+              "selection": selection, "trials": trials, "paper": {
+                  "miou_gain_vs_real_points": PAPER_MIOU_GAIN_VS_REAL,
+                  "miou_gain_vs_semanticgan_points": PAPER_MIOU_GAIN_VS_SEMANTICGAN, "table_i": PAPER_TABLE_I},
+              "findings": found}
+    write_json(docs / "results.json", result)
+    write_text(docs / "RESULTS.md", markdown(study, times, data, gans, seg, selection, trials, bars, found))
+    print(f"wrote {docs / 'RESULTS.md'}, {docs / 'results.json'} and {figures}/", file=sys.stderr)
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_select = sub.add_parser("select", help="pick the robot-trial segmenters by validation mIoU")
+    p_select.add_argument("--work", type=Path, required=True)
+    p_report = sub.add_parser("report", help="write RESULTS.md, results.json and figures/")
+    p_report.add_argument("--work", type=Path, required=True)
+    p_report.add_argument("--docs", type=Path, required=True, help="folder for RESULTS.md (the repo's docs/ for "
+                                                                    "the real run)")
+    args = parser.parse_args()
+    if args.command == "select":
+        select(args.work)
+    else:
+        report(args.work, args.docs)
+
+
+if __name__ == "__main__":
+    main()

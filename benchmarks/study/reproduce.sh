@@ -1,0 +1,153 @@
+#!/usr/bin/env bash
+# The whole evaluation study behind docs/RESULTS.md, with wastegan commands only:
+#
+#   1. render plant train (the only labeled data the GANs and segmenters use) / val / test, and lab test;
+#   2. train the GANs (wastegan, semanticgan and the ablations no_limc, no_genxl) at the study resolution;
+#   3. generate max(RATIOS) x N_TRAIN synthetic pairs from each;
+#   4. KID of each GAN against plant test, on the encoder features of the real-only segmenter;
+#   5. the ratio sweep of the segmenter for every synthetic source and seed, tested on plant and lab test;
+#   6. pick the best wasteGAN and semanticGAN ratio by mean VALIDATION mIoU over seeds (no test peeking);
+#   7. the paper's robot protocol for no-aug, best wasteGAN, best semanticGAN and the oracle;
+#   8. collect everything into RESULTS.md + results.json + figures/ (benchmarks/study/collect_results.py).
+#
+#   SCALE=full  WORK=out/study       bash benchmarks/study/reproduce.sh   # the study; writes docs/RESULTS.md
+#   SCALE=quick WORK=/tmp/study_quick bash benchmarks/study/reproduce.sh  # minutes; writes $WORK/docs/
+#
+# Every variable below can be set in the environment to override its scale default. Every step resumes:
+# re-running after an interruption continues where it stopped (renders skip complete frames, GAN training
+# resumes its checkpoint, generation skips written samples, sweep cells with results are skipped, trials
+# append to results.jsonl). Use a fresh WORK when changing a setting that shapes a result (SIZE, presets,
+# counts of steps/epochs); the commands refuse to mix runs made with other settings.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+WG=${WG:-.venv/bin/wastegan}
+PY=${PY:-.venv/bin/python}
+SCALE=${SCALE:-full}
+
+case "$SCALE" in
+  full)  : "${SIZE:=128}" "${GAN_STEPS:=2000}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
+           "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" \
+           "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study}" "${DOCS:=docs}" \
+           "${THREADS:=2}" "${WORKERS:=2}" ;;
+  quick) : "${SIZE:=32}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
+           "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
+           "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;
+  *) echo "SCALE must be 'full' or 'quick', got '$SCALE'" >&2; exit 2 ;;
+esac
+: "${DOCS:=$WORK/docs}"                       # quick runs never touch the repository's docs/
+: "${GANS:=wastegan semanticgan no_limc no_genxl}"
+: "${SEED:=0}"                                # data, GAN and protocol seed
+: "${KID_N:=1000}"                            # images per set for KID (capped at the set sizes)
+: "${CHECKPOINT_EVERY:=50}"                   # GAN checkpoint interval (steps): an interruption loses little
+: "${TRIAL_BUDGET:=300}"                      # seconds per robot trial before it is stopped
+export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
+
+PLANT=$WORK/data/plant
+LAB=$WORK/data/lab
+SWEEP=$WORK/sweep
+FIRST_SEED=${SEEDS%%,*}
+MAX_RATIO=$($PY -c "print(max(float(r) for r in '$RATIOS'.split(',')))")
+N_GEN=$($PY -c "print(max(1, round($MAX_RATIO * $N_TRAIN)))")
+mkdir -p "$WORK/presets" "$WORK/quality" "$WORK/logs"
+TIMINGS=$WORK/timings.jsonl
+
+stage() {  # NAME CMD...: run CMD and append its wall seconds to timings.jsonl
+  local name=$1; shift
+  local t0 t1
+  t0=$(date +%s.%N)
+  echo "== $name" >&2
+  "$@"
+  t1=$(date +%s.%N)
+  printf '{"stage": "%s", "seconds": %.1f, "finished": "%s"}\n' "$name" "$($PY -c "print($t1 - $t0)")" \
+    "$(date -Iseconds)" >> "$TIMINGS"
+}
+
+# The settings of this run, for the report (rewritten each run: the latest invocation's settings).
+$PY - "$WORK/study.json" <<EOF
+import sys
+from wastegan.atomic import write_json
+write_json(sys.argv[1], {
+    "scale": "$SCALE", "resolution": $SIZE, "gan_steps": $GAN_STEPS, "gan_batch": $GAN_BATCH,
+    "gans": "$GANS".split(), "frames": {"plant_train": $N_TRAIN, "plant_val": $N_VAL, "plant_test": $N_TEST,
+                                        "lab_test": $N_LAB},
+    "synthetic_pairs": $N_GEN, "ratios": [float(r) for r in "$RATIOS".split(",")],
+    "seeds": [int(s) for s in "$SEEDS".split(",")], "seed": $SEED, "seg_preset": "$SEG_PRESET",
+    "seg_epochs": $EPOCHS, "trial_runs": $RUNS, "paper_only_runs": $PAPER_ONLY_RUNS, "kid_n": $KID_N,
+    "threads": $THREADS, "workers": $WORKERS,
+    "command": "SCALE=$SCALE WORK=$WORK bash benchmarks/study/reproduce.sh",
+})
+EOF
+
+# --- 1. data ----------------------------------------------------------------------------------------
+stage render_plant_train $WG data render --domain plant --split train --n "$N_TRAIN" --seed "$SEED" --out "$PLANT"
+stage render_plant_val $WG data render --domain plant --split val --n "$N_VAL" --seed "$SEED" --out "$PLANT"
+stage render_plant_test $WG data render --domain plant --split test --n "$N_TEST" --seed "$SEED" --out "$PLANT"
+stage render_lab_test $WG data render --domain lab --split test --n "$N_LAB" --seed "$SEED" --out "$LAB"
+$WG data check "$PLANT"
+$WG data check "$LAB"
+
+# --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
+for gan in $GANS; do
+  preset=$WORK/presets/gan_$gan.yaml   # the named preset at the study resolution, checkpointing often
+  $PY - "$gan" "$preset" <<EOF
+import sys
+from wastegan.config import save_yaml
+from wastegan.gan.config import load_preset
+save_yaml(load_preset(sys.argv[1], {"model": {"resolution": $SIZE},
+                                    "train": {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
+                                              "sample_every": max($CHECKPOINT_EVERY, $GAN_STEPS // 4)}}),
+          sys.argv[2])
+EOF
+  run=$WORK/gan/$gan
+  done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
+print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
+  if [ "$done_steps" -lt "$GAN_STEPS" ]; then
+    resume=""; [ -f "$run/checkpoint.pt" ] && resume="--resume"
+    stage "gan_train_$gan" $WG gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
+        --seed "$SEED" $resume
+  fi
+  stage "gan_generate_$gan" $WG gan generate --checkpoint "$run/checkpoint.pt" --n "$N_GEN" \
+      --out "$WORK/synthetic/$gan" --seed "$SEED"
+done
+
+# --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
+SEG_YAML=$WORK/presets/segmenter.yaml
+$PY - "$SEG_YAML" <<EOF
+import sys
+from wastegan.config import save_yaml
+from wastegan.seg.train import load_preset
+save_yaml(load_preset("$SEG_PRESET", image_size=$SIZE, epochs=$EPOCHS), sys.argv[1])
+EOF
+sources=(); for gan in $GANS; do sources+=(--synthetic "$gan=$WORK/synthetic/$gan"); done
+sweep() {  # RATIOS SEEDS
+  $WG seg sweep --real "$PLANT" "${sources[@]}" --ratios "$1" --seeds "$2" --test "lab=$LAB" \
+      --preset "$SEG_YAML" --threads "$THREADS" --out "$SWEEP"
+}
+stage sweep_real_only sweep 0 "$FIRST_SEED"
+FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n 1)
+
+# --- 4. GAN quality: KID vs plant test, plus the real-train reference --------------------------------
+kid() {  # NAME ARGS...
+  local name=$1; shift
+  [ -f "$WORK/quality/$name.json" ] && return 0
+  stage "kid_$name" $WG gan quality --real "$PLANT" --features "$FEATURES" --n "$KID_N" --seed "$SEED" \
+      --out "$WORK/quality/$name.json" "$@"
+}
+kid real_train --synthetic "$PLANT" --synthetic-split train --resolution "$SIZE"
+for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan"; done
+
+# --- 5b. the full sweep -----------------------------------------------------------------------------
+stage sweep sweep "$RATIOS" "$SEEDS"
+
+# --- 6. selection by validation mIoU; 7. robot trials ------------------------------------------------
+$PY benchmarks/study/collect_results.py select --work "$WORK"
+mapfile -t segmenters < <($PY -c "
+import json
+for role in json.load(open('$WORK/selection.json'))['roles'].values():
+    print(f\"{role['trial_name']}={role['checkpoint']}\")")
+trial_args=(); for s in "${segmenters[@]}"; do trial_args+=(--segmenter "$s"); done
+stage trials $WG sim trials "${trial_args[@]}" --runs "$RUNS" --paper-only-runs "$PAPER_ONLY_RUNS" \
+    --workers "$WORKERS" --seed "$SEED" --time-budget "$TRIAL_BUDGET" --out "$WORK/trials"
+
+# --- 8. the report ----------------------------------------------------------------------------------
+$PY benchmarks/study/collect_results.py report --work "$WORK" --docs "$DOCS"
