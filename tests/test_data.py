@@ -137,3 +137,15 @@ def test_cli_lists_command_groups():
     assert result.exit_code == 0
     for group in ("data", "gan", "seg", "grasp", "sim", "demo"):
         assert group in result.output
+
+
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
+    import os
+
+    from wastegan.atomic import write_text
+
+    target = tmp_path / "a.txt"
+    write_text(target, "x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~mask
