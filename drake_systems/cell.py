@@ -68,8 +68,16 @@ class SortingCellConfig:
     gains: Ur5Gains = dataclasses.field(default_factory=Ur5Gains)
     max_trial_time: float = 14.0  # simulated seconds after settling before the attempt is called off
     check_interval: float = 0.1  # simulated seconds between checks for the planner's end
-    settle_max_time: float | None = 1.0  # override the scene preset's settle.max_time (s); None keeps it
-    time_step: float | None = None  # override the preset's plant time step (s); SAP stays stable at 4 ms
+    settle_max_time: float | None = 1.5  # override the scene preset's settle.max_time (s); None keeps it
+    # rest test before the robot looks (override the preset's v_tol / w_tol; None keeps them): the
+    # dataset presets accept 5 cm/s, at which a rolling can moves several cm before the cup arrives
+    settle_v_tol: float | None = 0.01  # m/s
+    settle_w_tol: float | None = 0.2  # rad/s
+    # after the planner ends, simulate on until the contaminant is at rest (these tolerances), at
+    # most this long, so a released object is judged where it lands, not in flight
+    rest_max_time: float = 1.0
+    time_step: float | None = None  # override the preset's plant time step (s); None keeps it (2 ms: the suction
+    # force's stability bound scales with 1/h^2, and at 4 ms light sheets slip off during the lift)
 
     def __post_init__(self):
         if self.width < 16 or self.height < 16:
@@ -78,6 +86,8 @@ class SortingCellConfig:
             raise ValueError(f"robot_base must be [x, y, z, yaw], got {self.robot_base!r}")
         if not self.max_trial_time > 0 or not self.check_interval > 0:
             raise ValueError("max_trial_time and check_interval must be > 0")
+        if not self.rest_max_time >= 0:
+            raise ValueError(f"rest_max_time must be >= 0, got {self.rest_max_time!r}")
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> SortingCellConfig:
@@ -260,6 +270,10 @@ class SortingCell:
             spec.settle = dataclasses.replace(spec.settle, max_time=float(self.config.settle_max_time))
         if self.config.time_step is not None:
             spec.settle = dataclasses.replace(spec.settle, time_step=float(self.config.time_step))
+        if self.config.settle_v_tol is not None:
+            spec.settle = dataclasses.replace(spec.settle, v_tol=float(self.config.settle_v_tol))
+        if self.config.settle_w_tol is not None:
+            spec.settle = dataclasses.replace(spec.settle, w_tol=float(self.config.settle_w_tol))
         return spec
 
     @staticmethod
@@ -351,6 +365,7 @@ class SortingCell:
         suction = builder.AddSystem(SuctionSystem(plant, cup, robot_models=[ur5.model]))
         suction.set_name("suction")
         builder.Connect(scene_graph.get_query_output_port(), suction.get_query_input_port())
+        builder.Connect(plant.get_body_spatial_velocities_output_port(), suction.get_body_velocities_input_port())
         builder.Connect(suction.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
 
         # The stand-off and push-past distances are grasp parameters (tuned with the grasp selection).
@@ -365,6 +380,7 @@ class SortingCell:
         builder.Connect(suction.GetOutputPort("seal_quality"), planner.GetInputPort("seal_quality"))
         builder.Connect(suction.GetOutputPort("attached_body"), planner.GetInputPort("attached_body"))
         builder.Connect(suction.GetOutputPort("center_gap"), planner.GetInputPort("center_gap"))
+        builder.Connect(suction.GetOutputPort("contact_distance"), planner.GetInputPort("contact_distance"))
         builder.Connect(planner.GetOutputPort("desired_state"), plant.get_desired_state_input_port(ur5.model))
         builder.Connect(planner.GetOutputPort("suction_command"), suction.get_command_input_port())
 
@@ -436,7 +452,7 @@ class SortingCell:
             if memory.finished or context.get_time() - t0 >= self.config.max_trial_time:
                 break
         if memory.finished:  # let a released (or dropped) object come to rest before judging
-            simulator.AdvanceTo(context.get_time() + 0.2)
+            self._wait_for_rest(simulator, plant_context, spec)
         sim_s = time.perf_counter() - start
         if record and self.visualizer is not None:
             self.visualizer.StopRecording()
@@ -455,6 +471,22 @@ class SortingCell:
         predicted = None if last is None else last.labels
         return record_, TrialArtifacts(rgb, gt_classes, predicted, memory.grasp_result,
                                        np.asarray(trace_t), np.asarray(trace_q).reshape(-1, 6))
+
+    def _wait_for_rest(self, simulator, plant_context, spec) -> None:
+        """Simulate on until the contaminant (what the judge looks at) is at rest, at most
+        ``rest_max_time``: a released object is judged where it lands, not in flight."""
+        contaminant = next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
+        if contaminant is None:
+            return
+        body = self.scene.bodies[contaminant]
+        context = simulator.get_context()
+        end = context.get_time() + self.config.rest_max_time
+        while context.get_time() < end - 1e-9:
+            simulator.AdvanceTo(min(context.get_time() + 0.05, end))
+            V = self.plant.EvalBodySpatialVelocityInWorld(plant_context, body)
+            speed, spin = np.linalg.norm(V.translational()), np.linalg.norm(V.rotational())
+            if speed < spec.settle.v_tol and spin < spec.settle.w_tol:
+                break
 
     def publish_recording(self) -> None:
         if self.visualizer is not None:

@@ -17,9 +17,16 @@ Phases (one attempt per simulation)::
   displacement over ``joint_speed``; the desired state output is the spline and its derivative at the
   context time, tracked by the plant's stiff PD actuators.
 * DESCEND stops where the cup touches the surface with a seal (``seal_quality >= seal_threshold`` and
-  the lip centre within ``contact_gap``; or a seal at the end of the descent) and holds; without a
-  seal it presses on at most ``press_depth`` past the first touch, then gives up; SUCTION
-  switches the vacuum on and waits ``suction_dwell`` before checking that something is held.
+  the lip touching: the lip centre within ``contact_gap`` or any lip-ring point in contact, which
+  also detects a touch over a dip where the centre never reaches the surface; or a seal at the end
+  of the descent) and holds; without a seal it presses on at most ``press_depth`` past the first
+  touch, then gives up; SUCTION switches the vacuum on and waits ``suction_dwell`` before checking
+  that something is held.
+* After RELEASE the arm drives home (RETURN) when ``return_home`` is set; otherwise the attempt is
+  DONE once the release dwell is over (all a trial needs: the object has left the cup).
+* The suction command is decided by the update and held until the next one (a zero-order hold at
+  1/``period`` Hz), so the suction system's per-step force evaluation reads a cached value; the
+  desired state follows the spline at the context time (a held sample would jolt the stiff PD).
 
 The state machine runs as a periodic unrestricted update every ``period`` seconds; its memory is one
 abstract state value. Wall time spent on perception and planning is recorded in the status (the
@@ -50,12 +57,15 @@ class PlannerParams:
     start_delay: float = 0.05  # wait at home before observing (s)
     joint_speed: float = 2.2  # largest joint speed of a transfer (rad/s)
     min_move_time: float = 0.4  # shortest transfer (s)
-    descend_speed: float = 0.10  # tool speed along the approach while descending (m/s)
-    descend_waypoints: int = 4  # IK waypoints on the descent line (straight in task space)
+    descend_speed: float = 0.05  # tool speed along the approach over the last slow_zone before contact (m/s)
+    approach_speed: float = 0.25  # ... and above it (m/s): the cup stops within ~1 mm of the first touch
+    slow_zone: float = 0.015  # descend slowly from this far above the grasp point (m)
+    descend_waypoints: int = 4  # IK waypoints on the descent line (straight in task space; >= 3)
     approach_offset: float = 0.08  # pre-grasp stand-off along the surface normal (m); the cell takes
     descend_offset: float = 0.01  # ... these two (descent aims this far past the surface) from GraspParams
     approach_cone_deg: float = 8.0  # tool axis within this angle of the grasp approach direction
     lift_height: float = 0.20  # lift the held object this high above the grasp point (m)
+    lift_time: float = 0.5  # shortest lift (s): a gentle start peels a light sheet off the clutter intact
     place_height: float = 0.18  # tool tip above the place bin's rim when releasing (m)
     transfer_cone_deg: float = 25.0  # tool axis cone (to vertical) while carrying
     suction_dwell: float = 0.15  # vacuum build-up time before lifting (s)
@@ -64,6 +74,7 @@ class PlannerParams:
     seal_threshold: float = 0.5  # seal quality that ends the descent ...
     contact_gap: float = 0.0015  # ... once the lip centre is this close to the surface (m)
     press_depth: float = 0.004  # after touching, press on at most this far for the lip to seal (m)
+    return_home: bool = False  # drive back home after the release (False: DONE once released)
 
     def __post_init__(self):
         if len(self.home_q) != 6:
@@ -72,8 +83,11 @@ class PlannerParams:
                      "place_height"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
-        if int(self.descend_waypoints) < 1:
-            raise ValueError(f"planner.descend_waypoints must be >= 1, got {self.descend_waypoints!r}")
+        if int(self.descend_waypoints) < 3:
+            raise ValueError(f"planner.descend_waypoints must be >= 3, got {self.descend_waypoints!r}")
+        if not 0 < self.slow_zone < self.approach_offset or not self.approach_speed > 0:
+            raise ValueError(f"planner.slow_zone must lie in (0, approach_offset={self.approach_offset}) and "
+                             f"approach_speed be > 0, got {self.slow_zone!r}, {self.approach_speed!r}")
 
 
 @dataclasses.dataclass
@@ -95,6 +109,7 @@ class PlannerStatus:
     phase_start: float = 0.0
     seal_quality: float = 0.0  # at the end of the descent
     touch_time: float | None = None  # sim time the lip first touched the surface while descending
+    command: float = 0.0  # suction command held until the next update
 
     @property
     def finished(self) -> bool:
@@ -111,7 +126,7 @@ class PickPlacePlanner(LeafSystem):
     """State machine LeafSystem (see the module docstring).
 
     Inputs:  ``robot_state`` (12: q, v of the UR5), ``grasp`` (abstract GraspResult),
-             ``seal_quality`` (1), ``attached_body`` (1), ``center_gap`` (1).
+             ``seal_quality`` (1), ``attached_body`` (1), ``center_gap`` (1), ``contact_distance`` (1).
     Outputs: ``desired_state`` (12, into the plant's desired state port), ``suction_command`` (1),
              ``status`` (abstract PlannerStatus).
     """
@@ -129,12 +144,14 @@ class PickPlacePlanner(LeafSystem):
         self._seal = self.DeclareVectorInputPort("seal_quality", 1)
         self._attached = self.DeclareVectorInputPort("attached_body", 1)
         self._gap = self.DeclareVectorInputPort("center_gap", 1)
+        self._contact = self.DeclareVectorInputPort("contact_distance", 1)
         self._memory = self.DeclareAbstractState(AbstractValue.Make(PlannerStatus(hold_q=self._home.copy())))
         self.DeclarePeriodicUnrestrictedUpdateEvent(p.period, 0.0, self._update)
         self.DeclareVectorOutputPort("desired_state", 12, self._calc_desired,
                                      {self.abstract_state_ticket(self._memory), self.time_ticket()})
+        # zero-order hold: depends on the memory only (recomputed after an update, not per step)
         self.DeclareVectorOutputPort("suction_command", 1, self._calc_command,
-                                     {self.abstract_state_ticket(self._memory), self.time_ticket()})
+                                     {self.abstract_state_ticket(self._memory)})
         self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(PlannerStatus()), self._calc_status,
                                        {self.abstract_state_ticket(self._memory)})
 
@@ -164,13 +181,16 @@ class PickPlacePlanner(LeafSystem):
         output.SetFromVector(np.concatenate([traj.value(t)[:, 0], traj.EvalDerivative(t, 1)[:, 0]]))
 
     def _calc_command(self, context, output: BasicVector):
-        memory = context.get_abstract_state(0).get_value()
+        output.SetAtIndex(0, context.get_abstract_state(0).get_value().command)
+
+    def _sample(self, memory: PlannerStatus, t: float) -> None:
+        """Store the suction command to hold until the next update."""
         if memory.phase in ("SUCTION", "LIFT", "TRANSFER"):
-            output.SetAtIndex(0, 1.0)
-        elif memory.phase == "RELEASE" and context.get_time() - memory.phase_start < self._params.blow_off_time:
-            output.SetAtIndex(0, -1.0)  # blow-off pulse: light films otherwise cling to the lip
+            memory.command = 1.0
+        elif memory.phase == "RELEASE" and t - memory.phase_start < self._params.blow_off_time:
+            memory.command = -1.0  # blow-off pulse: light films otherwise cling to the lip
         else:
-            output.SetAtIndex(0, 0.0)
+            memory.command = 0.0
 
     def _calc_status(self, context, output):
         output.set_value(context.get_abstract_state(0).get_value())
@@ -191,7 +211,9 @@ class PickPlacePlanner(LeafSystem):
             self._enter(memory, "DESCEND", t, self._descent(memory, t))
         elif phase == "DESCEND":
             seal = float(self._seal.Eval(context)[0])
-            touching = float(self._gap.Eval(context)[0]) <= p.contact_gap
+            # the lip touches: its centre is within contact_gap, or any lip point is in contact
+            touching = float(self._gap.Eval(context)[0]) <= p.contact_gap or \
+                float(self._contact.Eval(context)[0]) <= 0.0
             if touching and memory.touch_time is None:
                 memory.touch_time = t
             # after the first touch the cup may press on by at most press_depth to let the lip conform
@@ -211,7 +233,7 @@ class PickPlacePlanner(LeafSystem):
                 self._fail(memory, t, "suction on but nothing held (the seal leaked)")
             else:
                 memory.held_body = held
-                self._enter(memory, "LIFT", t, self._move(q, memory.poses["lift"], t))
+                self._enter(memory, "LIFT", t, self._move(q, memory.poses["lift"], t, p.lift_time))
         elif phase in ("LIFT", "TRANSFER"):
             held = int(self._attached.Eval(context)[0])
             if held != memory.held_body:
@@ -222,10 +244,14 @@ class PickPlacePlanner(LeafSystem):
                 memory.trajectory, memory.hold_q = None, memory.poses["place"].copy()
                 self._enter(memory, "RELEASE", t)
         elif phase == "RELEASE" and t - memory.phase_start >= p.release_dwell:
-            self._enter(memory, "RETURN", t, self._move(q, self._home, t))
+            if p.return_home:
+                self._enter(memory, "RETURN", t, self._move(q, self._home, t))
+            else:
+                self._enter(memory, "DONE", t)
         elif phase == "RETURN" and motion_done:
             memory.trajectory, memory.hold_q = None, self._home.copy()
             self._enter(memory, "DONE", t)
+        self._sample(memory, t)
         state.get_mutable_abstract_state(0).set_value(memory)
 
     def _enter(self, memory: PlannerStatus, phase: str, t: float, trajectory=None) -> None:
@@ -283,19 +309,26 @@ class PickPlacePlanner(LeafSystem):
             poses[name] = result.q
             return True
 
+        # The lift pose (high above the grasp, tool down) is the easy one: solve it first and let it
+        # seed the pre-grasp, which near the robot or the bin walls needs a folded arm that the
+        # home pose does not lead SNOPT to.
+        if not solve("lift", point + np.array([0.0, 0.0, p.lift_height]), down, q_now, p.transfer_cone_deg):
+            return {}, poses["_reason"]
+        seeds = (self._home, poses["lift"])
         if not solve("pregrasp", point + p.approach_offset * normal, approach, q_now, p.approach_cone_deg):
             return {}, poses["_reason"]
         seed = poses["pregrasp"]
         path = []
-        for i in range(1, int(p.descend_waypoints) + 1):
-            s = i / int(p.descend_waypoints)
-            target = point + ((1 - s) * p.approach_offset - s * p.descend_offset) * normal
+        for i, offset in enumerate(self.descent_offsets(), start=1):
+            target = point + offset * normal
             # the last waypoints touch the target: leave the cup out of the clearance check
-            if not solve(f"descend_{i}", target, approach, seed, p.approach_cone_deg, tool_clearance=s < 0.5):
+            if not solve(f"descend_{i}", target, approach, seed, p.approach_cone_deg,
+                         tool_clearance=offset > 0.5 * p.approach_offset):
                 return {}, poses["_reason"]
             seed = poses[f"descend_{i}"]
             path.append(seed)
         poses["descend"] = np.stack(path)
+        # the lift again, from the pre-grasp: the same IK branch, so the lift is a short straight move
         if not solve("lift", point + np.array([0.0, 0.0, p.lift_height]), down, poses["pregrasp"],
                      p.transfer_cone_deg):
             return {}, poses["_reason"]
@@ -304,19 +337,30 @@ class PickPlacePlanner(LeafSystem):
         return {k: v for k, v in poses.items() if not k.startswith("_")}, None
 
     # -- trajectories ------------------------------------------------------------------------------------
-    def _move(self, q_from: np.ndarray, q_to: np.ndarray, t0: float):
+    def _move(self, q_from: np.ndarray, q_to: np.ndarray, t0: float, min_time: float | None = None):
         """Cubic spline from q_from to q_to with zero end velocities, timed by the joint speed."""
         p = self._params
-        duration = max(p.min_move_time, 1.5 * float(np.abs(q_to - q_from).max()) / p.joint_speed)
+        shortest = p.min_move_time if min_time is None else max(min_time, p.min_move_time)
+        duration = max(shortest, 1.5 * float(np.abs(q_to - q_from).max()) / p.joint_speed)
         knots = np.stack([q_from, q_to], axis=1)
         zero = np.zeros((6, 1))
         return PiecewisePolynomial.CubicWithContinuousSecondDerivatives([t0, t0 + duration], knots, zero, zero)
 
+    def descent_offsets(self) -> np.ndarray:
+        """(n,) offsets of the descent waypoints along the grasp normal (m; < 0 = past the surface):
+        evenly down to ``slow_zone``, then two slow steps to ``descend_offset`` past the surface."""
+        p = self._params
+        fast = np.linspace(p.approach_offset, p.slow_zone, int(p.descend_waypoints) - 1)[1:]
+        slow = np.linspace(p.slow_zone, -p.descend_offset, 3)[1:]
+        return np.concatenate([fast, slow])
+
     def _descent(self, memory: PlannerStatus, t0: float):
-        """Through the descent waypoints at ``descend_speed`` along the approach line."""
+        """Through the descent waypoints along the approach line: ``approach_speed`` down to
+        ``slow_zone`` above the grasp point, ``descend_speed`` from there on."""
         p = self._params
         path = np.vstack([memory.poses["pregrasp"][None], memory.poses["descend"]])  # (n+1, 6)
-        step = (p.approach_offset + p.descend_offset) / int(p.descend_waypoints) / p.descend_speed
-        times = t0 + step * np.arange(len(path))
+        offsets = np.concatenate([[p.approach_offset], self.descent_offsets()])
+        speeds = np.where(offsets[1:] >= p.slow_zone - 1e-9, p.approach_speed, p.descend_speed)
+        times = t0 + np.concatenate([[0.0], np.cumsum(np.abs(np.diff(offsets)) / speeds)])
         zero = np.zeros((6, 1))
         return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(times, path.T, zero, zero)

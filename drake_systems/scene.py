@@ -85,6 +85,9 @@ HEIGHT_CLASSES = (0.008, 0.03)  # flat / crumpled / tall boundaries of an object
 # Point-contact stiffness per geometry (N/m; a pair combines in series): a stack of sheets or a can
 # sinks well under a millimetre into what carries it.
 POINT_STIFFNESS = 5000.0
+# SAP's dissipation time scale (s). Drake's default (0.1 s) makes a pressed contact recover over
+# ~0.3 s (objects creep back after a push); 10 ms restores it within a few steps at 2-4 ms.
+RELAXATION_TIME = 0.01
 SURFACE_VERSION = 1
 # Coulomb friction (static, dynamic) per class: paper/cardboard grip, plastics and metal slide more.
 FRICTION = {0: (0.6, 0.5), 1: (0.4, 0.3), 2: (0.6, 0.5), 3: (0.35, 0.3), 4: (0.5, 0.4)}
@@ -497,6 +500,7 @@ def object_visual(index: int, obj: WasteObject, prefix: str = "waste") -> Visual
 def contact_properties(friction: tuple[float, float]) -> ProximityProperties:
     properties = ProximityProperties()
     AddContactMaterial(point_stiffness=POINT_STIFFNESS, friction=CoulombFriction(*friction), properties=properties)
+    properties.AddProperty("material", "relaxation_time", RELAXATION_TIME)
     return properties
 
 

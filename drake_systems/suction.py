@@ -23,6 +23,23 @@ Drake has no suction model, so the gripper is a force element of our own. Its mo
    onto the lip, the pull fades over ``seat_depth`` past the lip plane (the cup's rigid support takes
    the load; see ``_forces``), and a ring of small contact spheres on the lip lets a held object rest
    on the whole ring instead of pivoting about one contact point.
+7. Stability bound. The force is explicit (computed from the state at the start of a plant step), so
+   as a function of the lip gap it acts like a spring of stiffness ``k = F / seat_depth``. An
+   explicit spring on a body of mass ``m`` integrated with step ``h`` is only stable for
+   ``k h^2 / m`` well below 1; a 1.6 g film under a 42 N cup has ``k h^2 / m`` near 100 and would be
+   shot through the lip in one step. The stiffness is therefore bounded per target body,
+   ``k = min(F / seat_depth, draw_stiffness * m / h^2)``, with the force still capped at ``F``: a
+   light film is drawn onto the lip over a few steps (as the air flow of a real vacuum generator
+   draws it over tens of milliseconds) and is held by far more than its weight, while heavy
+   targets keep the full ``F`` as their holding limit.
+8. Draw speed. A real generator evacuates the cup at a finite volume flow Q, so an unsealed surface
+   approaches the lip at most at about ``Q / A`` (``draw_speed``). With the optional
+   ``body_velocities`` input connected (the plant's body spatial velocities), the pull is limited to
+   what brings the target's approach speed ``v`` to that value within one step,
+   ``m (draw_speed - v) / h``: a thin sheet then arrives at the lip at a speed its contact can stop
+   within its thickness instead of being skewered on the lip spheres. At rest on the lip this still
+   holds ``m draw_speed / h`` (15 times the weight at 0.3 m/s and 2 ms), and heavy targets keep
+   ``F`` as their limit.
 
 A flat face seals when its lip gaps differ by less than ``seal_tolerance``; a sphere of radius R
 leaves ``R - sqrt(R^2 - r^2)`` at the lip, a cylinder side that much across its axis, so strongly
@@ -43,12 +60,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import AddContactMaterial, Cylinder, ProximityProperties, QueryObject, Sphere
 from pydrake.math import RigidTransform
-from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.multibody.plant import CoulombFriction, ExternallyAppliedSpatialForce
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 NO_BODY = -1.0  # attached_body output when nothing is held
+_MEMO_TOLERANCE = 1e-4  # (m) lip motion on the target below which the lip queries are reused
 
 
 @dataclasses.dataclass
@@ -73,6 +91,12 @@ class SuctionParams:
     lip_contact_radius: float = 0.002  # (m); they protrude this far beyond the cup face
     seat_depth: float = 0.001  # the pull fades to 0 as the surface is pressed this far past the lip plane (m)
     blow_off_fraction: float = 0.1  # release pulse pushes the target off with this fraction of P A
+    # explicit-force stability bound: the pull's stiffness on a body of mass m is at most this times
+    # m / h^2 (h = plant time step); see the module docstring, item 7
+    draw_stiffness: float = 0.25
+    # the surface is drawn onto the lip no faster than this (m/s): the vacuum generator's volume flow
+    # over the cup area (about 20 L/min through a 30 mm cup gives ~0.5 m/s); needs the body_velocities input
+    draw_speed: float = 0.3
 
     def __post_init__(self):
         for name in ("radius", "pressure", "max_gap", "cup_length", "rod_length", "rod_radius", "mass"):
@@ -86,6 +110,10 @@ class SuctionParams:
         if not 0 < self.lip_contact_radius < min(self.radius, self.cup_length) / 2:
             raise ValueError(f"suction.lip_contact_radius must lie in (0, min(radius, cup_length) / 2), "
                              f"got {self.lip_contact_radius!r}")
+        if not self.draw_speed > 0:
+            raise ValueError(f"suction.draw_speed must be > 0, got {self.draw_speed!r}")
+        if not 0 < self.draw_stiffness <= 1:
+            raise ValueError(f"suction.draw_stiffness must lie in (0, 1], got {self.draw_stiffness!r}")
         if int(self.lip_points) < 3:
             raise ValueError(f"suction.lip_points must be >= 3, got {self.lip_points!r}")
         if not 0 < self.seal_threshold <= 1:
@@ -166,7 +194,8 @@ class SuctionReading:
 
     seal_quality: float = 0.0
     target_body: int = -1  # BodyIndex of the nearest non-robot body, -1 if none within max_gap
-    center_gap: float = math.inf  # lip-centre distance to the target surface (m)
+    center_gap: float = math.inf  # lip-centre distance to the target surface (m), from its deepest point
+    contact_distance: float = math.inf  # smallest lip-ring or centre distance to the target (m; < 0 pressed)
     force: float = 0.0  # holding force of the vacuum, P A q (N); 0 when the vacuum is off
 
 
@@ -177,7 +206,10 @@ class SuctionSystem(LeafSystem):
              query object).
     Outputs: ``spatial_forces`` (list[ExternallyAppliedSpatialForce], into the plant's applied
     spatial force input), ``seal_quality`` (1), ``attached_body`` (1: BodyIndex held by the vacuum, or
-    -1), ``center_gap`` (1: lip-centre gap to the nearest surface, m; ``max_gap`` when none is near).
+    -1), ``center_gap`` (1: lip-centre gap to the nearest surface, m; ``max_gap`` when none is near),
+    ``contact_distance`` (1: smallest distance of the lip ring or centre to the target, m, negative
+    when pressed in; ``max_gap`` when none is near: "the lip touches" even where the centre does not,
+    e.g. over a dip).
     """
 
     def __init__(self, plant, cup: SuctionCup, robot_models=()):
@@ -189,6 +221,7 @@ class SuctionSystem(LeafSystem):
         excluded = {int(m) for m in robot_models} | {int(cup.body.model_instance())}
         # geometry id -> (body index, body frame id); robot geometries are not suction targets.
         self._geometry_body: dict = {}
+        self._geometry_body_frame: dict[int, object] = {}
         self._body_geometries: dict[int, frozenset] = {}
         world = plant.world_body()
         for i in range(plant.num_bodies()):
@@ -199,13 +232,26 @@ class SuctionSystem(LeafSystem):
             geometries = plant.GetCollisionGeometriesForBody(body)
             for gid in geometries:
                 self._geometry_body[gid] = (i, frame_id)
+            self._geometry_body_frame[i] = frame_id
             self._body_geometries[i] = frozenset(geometries)
         self._world_index = int(world.index())
+        self._lip_memo = None  # (target body, X_BT as 3x4, lip distances): see _lip_distances
+        # explicit-force stiffness bound per target body (module docstring, item 7)
+        h = float(plant.time_step())
+        self._max_stiffness = {}
+        for i in self._body_geometries:
+            mass = plant.get_body(_body_index(i)).default_mass() if i != self._world_index else math.inf
+            self._max_stiffness[i] = p.draw_stiffness * mass / h**2 if h > 0 and np.isfinite(mass) else math.inf
         angles = 2 * np.pi * np.arange(int(p.lip_points)) / int(p.lip_points)
         self._lip_T = np.stack([p.radius * np.cos(angles), p.radius * np.sin(angles),
                                 np.zeros_like(angles)], axis=1)  # (N, 3) in T
         self._command = self.DeclareVectorInputPort("command", 1)
         self._query = self.DeclareAbstractInputPort("query", AbstractValue.Make(QueryObject()))
+        # optional: plant.get_body_spatial_velocities_output_port() (module docstring, item 8)
+        self._velocities = self.DeclareAbstractInputPort("body_velocities", AbstractValue.Make([SpatialVelocity()]))
+        self._time_step = h
+        self._mass = {i: plant.get_body(_body_index(i)).default_mass() for i in self._body_geometries
+                      if i != self._world_index}
         # One geometric evaluation per context change (= per plant step), shared by all outputs; the
         # forces entry looks at the geometry only while the vacuum is on.
         self._geometry = self.DeclareCacheEntry("lip geometry", ValueProducer(
@@ -213,13 +259,15 @@ class SuctionSystem(LeafSystem):
             calc=lambda c, v: v.set_value(self.evaluate(c, with_force_terms=True))), {self._query.ticket()})
         self._applied = self.DeclareCacheEntry("vacuum forces", ValueProducer(
             allocate=lambda: AbstractValue.Make(([], SuctionReading())),
-            calc=lambda c, v: v.set_value(self._forces(c))), {self._geometry.ticket(), self._command.ticket()})
+            calc=lambda c, v: v.set_value(self._forces(c))),
+            {self._geometry.ticket(), self._command.ticket(), self._velocities.ticket()})
         self.DeclareAbstractOutputPort(
             "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]), self._calc_forces,
             {self._applied.ticket()})
         self.DeclareVectorOutputPort("seal_quality", 1, self._calc_quality, {self._geometry.ticket()})
         self.DeclareVectorOutputPort("attached_body", 1, self._calc_attached, {self._applied.ticket()})
         self.DeclareVectorOutputPort("center_gap", 1, self._calc_gap, {self._geometry.ticket()})
+        self.DeclareVectorOutputPort("contact_distance", 1, self._calc_contact, {self._geometry.ticket()})
 
     @property
     def params(self) -> SuctionParams:
@@ -230,6 +278,9 @@ class SuctionSystem(LeafSystem):
 
     def get_query_input_port(self):
         return self._query
+
+    def get_body_velocities_input_port(self):
+        return self._velocities
 
     def vacuum_on(self, context) -> bool:
         return bool(self._command.Eval(context)[0] > 0.5)
@@ -255,16 +306,12 @@ class SuctionSystem(LeafSystem):
         p_WTo = X_WT.translation()
         center = self._nearest_target(query, p_WTo)
         if center is None:
-            return (SuctionReading(center_gap=p.max_gap), None) if with_force_terms else \
-                SuctionReading(center_gap=p.max_gap)
+            empty = SuctionReading(center_gap=p.max_gap, contact_distance=p.max_gap)
+            return (empty, None) if with_force_terms else empty
         center_distance, target, target_frame, center_result = center
         target_geoms = self._body_geometries[target]
-        distances = np.full(len(self._lip_T), np.inf)  # signed lip distances to the target
-        lip_W = X_WT.multiply(self._lip_T.T).T  # (N, 3)
-        for i, p_W in enumerate(lip_W):
-            for r in query.ComputeSignedDistanceToPoint(p_W, p.max_gap):
-                if r.id_G in target_geoms:
-                    distances[i] = min(distances[i], r.distance)
+        X_WB = query.GetPoseInWorld(target_frame) if target_frame is not None else RigidTransform()
+        distances, p_BN, n_B = self._lip_distances(query, target, target_geoms, X_WB, X_WT)
         # Contact is compliant, so a pressed cup sinks into the target a little; measure the gaps
         # from the deepest point so the seal depends on the surface's shape, not on the press depth.
         offset = min(center_distance, float(distances.min()), 0.0)
@@ -272,12 +319,48 @@ class SuctionSystem(LeafSystem):
         center_gap = center_distance - offset
         closure = np.clip((p.max_gap - gaps) / (p.max_gap - p.seal_tolerance), 0.0, 1.0)
         quality = float(closure.min())
-        reading = SuctionReading(seal_quality=quality, target_body=target, center_gap=center_gap)
+        deepest = min(center_distance, float(distances.min()))  # most-pressed point of lip and centre
+        reading = SuctionReading(seal_quality=quality, target_body=target, center_gap=center_gap,
+                                 contact_distance=deepest)
         if not with_force_terms:
             return reading
         p_WN = query.GetPoseInWorld(center_result.id_G) @ center_result.p_GN  # nearest target point
-        deepest = min(center_distance, float(distances.min()))  # most-pressed point of lip and centre
-        return reading, (X_WT, target_frame, p_WN, np.asarray(center_result.grad_W), deepest)
+        # the pull's application points: the lip centre's and each lip point's nearest target point
+        found = np.isfinite(distances)
+        R_WB = X_WB.rotation().matrix()
+        points = np.vstack([p_WN[None], (p_BN[found] @ R_WB.T) + X_WB.translation()])  # (K, 3)
+        normals = np.vstack([np.asarray(center_result.grad_W)[None], n_B[found] @ R_WB.T])  # (K, 3)
+        depths = np.concatenate([[center_distance], distances[found]])  # (K,)
+        pull = (points, normals, depths)
+        return reading, (X_WT, target_frame, p_WN, np.asarray(center_result.grad_W), deepest, pull)
+
+    def _lip_distances(self, query, target: int, target_geoms, X_WB, X_WT):
+        """Signed distances of the lip points to the target body's geometries (``inf`` beyond
+        ``max_gap``), with the nearest target points and outward normals in the body frame B:
+        (N,), (N, 3), (N, 3).
+
+        They depend only on the lip's pose relative to the (rigid) target, so they are memoized on
+        that pose: while the cup carries an object, which moves with it, the N point queries of a
+        step are replaced by a pose comparison (a new query once the lip has moved more than
+        ``_MEMO_TOLERANCE`` on the target)."""
+        X_BT = X_WB.InvertAndCompose(X_WT)
+        memo = self._lip_memo
+        if memo is not None and memo[0] == target:
+            moved = np.abs(X_BT.GetAsMatrix34() - memo[1]).max(axis=0)  # rotation columns, translation
+            if moved[:3].max() * self._params.radius + moved[3] <= _MEMO_TOLERANCE:
+                return memo[2]
+        n = len(self._lip_T)
+        distances, p_BN, n_B = np.full(n, np.inf), np.zeros((n, 3)), np.zeros((n, 3))
+        R_BW = X_WB.rotation().inverse()
+        for i, p_W in enumerate(X_WT.multiply(self._lip_T.T).T):  # (N, 3) lip points in W
+            for r in query.ComputeSignedDistanceToPoint(p_W, self._params.max_gap):
+                if r.id_G in target_geoms and r.distance < distances[i]:
+                    distances[i] = r.distance
+                    p_BN[i] = X_WB.inverse() @ (query.GetPoseInWorld(r.id_G) @ r.p_GN)
+                    n_B[i] = R_BW @ np.asarray(r.grad_W)
+        result = (distances, p_BN, n_B)
+        self._lip_memo = (target, X_BT.GetAsMatrix34(), result)
+        return result
 
     def _forces(self, context) -> tuple[list, SuctionReading]:
         blow = self.blowing_off(context)
@@ -286,52 +369,92 @@ class SuctionSystem(LeafSystem):
         reading, terms = self._geometry.Eval(context)
         reading = dataclasses.replace(reading)  # the cached geometry stays as it is
         if blow:
-            return self._blow_off(context, reading, terms), SuctionReading(center_gap=reading.center_gap)
+            return self._blow_off(context, reading, terms), SuctionReading(center_gap=reading.center_gap,
+                                                                           contact_distance=reading.contact_distance)
         if terms is None or reading.seal_quality <= 0.0:
             return [], reading
-        X_WT, target_frame, p_WN, grad_W, deepest = terms
+        X_WT, target_frame, p_WN, grad_W, deepest, pull = terms
         # Seat: once the surface is drawn onto the lip the cup's rigid support takes the pull. Contact
         # here is compliant, so instead of letting the full pull press the object ever deeper into the
-        # lip (thin sheets would end up skewered on it), the pull fades to zero as the most-pressed
-        # point of lip and centre goes seat_depth past the lip plane: a stiff spring
-        # (P A q / seat_depth) capped at P A q that holds the object on the ring.
-        seat = float(np.clip(1.0 + deepest / self._params.seat_depth, 0.0, 1.0))
-        reading.force = self._params.max_force * reading.seal_quality  # the vacuum's holding force
-        magnitude = reading.force * seat
-        # The pressure difference pulls the target's surface toward the lip centre: along the outward
-        # surface normal at the nearest point N (= the distance gradient there). This line passes
-        # through a cylinder's or sphere's axis, so suction centres a curved target under the cup
-        # instead of rolling it away.
-        return self._force_pair(context, reading.target_body, target_frame, p_WN, magnitude * grad_W), reading
+        # lip (thin sheets would end up skewered on it), the pull fades to zero as the surface goes
+        # seat_depth past the lip plane: a stiff spring (P A q / seat_depth, bounded for stability
+        # on light bodies) capped at P A q that holds the object on the ring.
+        #
+        # The pressure acts over the whole sealed area, so the pull is shared by K application points,
+        # the nearest target points of the lip centre and of every lip point, each pulled along its
+        # outward surface normal (toward the lip) with its own spring share: where the surface starts
+        # to peel off one side of the lip, that side's gap grows and so does its pull, which holds a
+        # target against tilting (a single central pull would let it pivot about one lip contact).
+        # Along a cylinder's or sphere's normals the pull passes through its axis, so suction centres
+        # a curved target under the cup instead of rolling it away.
+        p = self._params
+        reading.force = p.max_force * reading.seal_quality  # the vacuum's holding force
+        stiffness = min(reading.force / p.seat_depth, self._max_stiffness.get(reading.target_body, math.inf))
+        points, normals, depths = pull
+        share = 1.0 / len(points)
+        magnitudes = np.minimum(reading.force * share, stiffness * share * np.maximum(depths + p.seat_depth, 0.0))
+        total = float(magnitudes.sum())
+        if total <= 0.0:
+            return [], reading
+        limit = self._draw_limit(context, reading.target_body, X_WT, p_WN, grad_W)
+        magnitudes = magnitudes * min(1.0, limit / total)
+        forces_W = magnitudes[:, None] * normals  # (K, 3) on the target
+        torque_W = np.cross(points - p_WN, forces_W).sum(axis=0)  # about p_WN
+        return self._force_pair(context, reading.target_body, target_frame, p_WN, forces_W.sum(axis=0),
+                                torque_W), reading
 
-    def _force_pair(self, context, target_body: int, target_frame, p_WN, f_target_W) -> list:
-        """``f_target_W`` on the target at p_WN and the opposite force on the cup at the lip centre."""
+    def _draw_limit(self, context, target_body: int, X_WT, p_WN, direction_W) -> float:
+        """Largest pull that keeps the target's approach speed to the lip at most ``draw_speed``
+        within one step (module docstring, item 8); unlimited without the velocities input."""
+        mass = self._mass.get(target_body)
+        if mass is None or not self._time_step > 0 or not self._velocities.HasValue(context):
+            return math.inf
+        velocities = self._velocities.Eval(context)
+        query = self._query.Eval(context)
+        X_WB = query.GetPoseInWorld(self._geometry_body_frame[target_body])
+        X_WC = query.GetPoseInWorld(self._cup_frame_id)
+        v_N = velocities[target_body].Shift(p_WN - X_WB.translation()).translational()
+        v_T = velocities[self._cup_body_index].Shift(X_WT.translation() - X_WC.translation()).translational()
+        approach = float((v_N - v_T) @ direction_W)  # > 0: the target surface moves toward the lip
+        return mass * max(self._params.draw_speed - approach, 0.0) / self._time_step
+
+    def _force_pair(self, context, target_body: int, target_frame, p_WN, f_target_W, tau_target_W=None) -> list:
+        """``f_target_W`` (and moment ``tau_target_W``) on the target at p_WN and the opposite wrench on
+        the cup at the same point (action-reaction)."""
+        tau = np.zeros(3) if tau_target_W is None else np.asarray(tau_target_W, float)
         forces = []
         if target_body != self._world_index:
             X_WB = self._query.Eval(context).GetPoseInWorld(target_frame)
             on_target = ExternallyAppliedSpatialForce()
             on_target.body_index = _body_index(target_body)
             on_target.p_BoBq_B = X_WB.inverse() @ p_WN
-            on_target.F_Bq_W = SpatialForce(np.zeros(3), f_target_W)
+            on_target.F_Bq_W = SpatialForce(tau, f_target_W)
             forces.append(on_target)
         on_cup = ExternallyAppliedSpatialForce()
         on_cup.body_index = _body_index(self._cup_body_index)
-        on_cup.p_BoBq_B = self._X_CT.translation()
-        on_cup.F_Bq_W = SpatialForce(np.zeros(3), -f_target_W)
+        X_WC = self._query.Eval(context).GetPoseInWorld(self._cup_frame_id)
+        on_cup.p_BoBq_B = X_WC.inverse() @ p_WN
+        on_cup.F_Bq_W = SpatialForce(-tau, -f_target_W)
         forces.append(on_cup)
         return forces
 
     def _blow_off(self, context, reading: SuctionReading, terms) -> list:
         """Release pulse: air blown out of the cup pushes a (light, clinging) target off the lip with
-        ``blow_off_fraction * P * A``, fading with the lip-centre gap like the vacuum."""
+        ``blow_off_fraction * P * A`` along the cup axis (the jet leaves the cup along it, so a
+        target caught on the lip over a dip or a seam is pushed straight off, not sideways), fading
+        with the distance of its nearest lip-ring or centre point like the vacuum."""
         p = self._params
         if terms is None or reading.target_body in (-1, self._world_index):
             return []
-        _, target_frame, p_WN, grad_W, _ = terms
-        magnitude = p.blow_off_fraction * p.max_force * float(np.clip(1.0 - reading.center_gap / p.max_gap, 0.0, 1.0))
+        X_WT, target_frame, p_WN, _, deepest, _ = terms
+        closeness = float(np.clip(1.0 - max(deepest, 0.0) / p.max_gap, 0.0, 1.0))
+        # the same stability bound as the pull: a spring of at most the bounded stiffness over max_gap
+        limit = self._max_stiffness.get(reading.target_body, math.inf) * p.max_gap
+        magnitude = min(p.blow_off_fraction * p.max_force, limit) * closeness
         if magnitude <= 0.0:
             return []
-        return self._force_pair(context, reading.target_body, target_frame, p_WN, -magnitude * grad_W)
+        axis_W = X_WT.rotation().col(2)  # +z of the tip frame: out of the cup, toward the target
+        return self._force_pair(context, reading.target_body, target_frame, p_WN, magnitude * axis_W)
 
     # -- output ports ----------------------------------------------------------------------------
     def _calc_forces(self, context, output):
@@ -347,6 +470,9 @@ class SuctionSystem(LeafSystem):
 
     def _calc_gap(self, context, output: BasicVector):
         output.SetAtIndex(0, self._geometry.Eval(context)[0].center_gap)
+
+    def _calc_contact(self, context, output: BasicVector):
+        output.SetAtIndex(0, self._geometry.Eval(context)[0].contact_distance)
 
 
 def _body_index(i: int):

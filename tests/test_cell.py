@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from drake_systems import SortingCellConfig, build_sorting_cell
-from drake_systems.cell import TrialRecord
+from drake_systems.cell import SortingCell, TrialRecord
 from wastegan.grasp import GraspParams, GraspResult
 
 EASY_SEED, EASY_CLASS = 2, 3  # a metal can lying free in the lab bin
@@ -104,3 +104,19 @@ def test_sim_trial_cli_writes_record_montage_and_replay(tmp_path):
     assert (out / "montage.png").stat().st_size > 1000
     html = (tmp_path / "r.html").read_text()
     assert "<html" in html.lower() and len(html) > 100_000
+
+
+def test_descent_slows_down_before_contact_and_settle_tolerances_apply():
+    """The descent runs fast down to slow_zone above the grasp point, then slowly past the surface;
+    the cell's rest tolerances replace the dataset preset's looser ones."""
+    from drake_systems.planner import PickPlacePlanner, PlannerParams
+
+    params = PlannerParams()
+    offsets = PickPlacePlanner(None, np.zeros(3), params).descent_offsets()
+    assert len(offsets) == params.descend_waypoints and np.all(np.diff(offsets) < 0)
+    assert params.slow_zone in offsets and offsets[-1] == pytest.approx(-params.descend_offset)
+    with pytest.raises(ValueError, match="slow_zone"):
+        PlannerParams(slow_zone=0.5)
+    cfg = SortingCellConfig.preset("lab")
+    spec = SortingCell(cfg, "oracle", "oracle", GraspParams()).sample_spec(0, 1)
+    assert spec.settle.v_tol == cfg.settle_v_tol and spec.settle.w_tol == cfg.settle_w_tol

@@ -22,9 +22,10 @@ def _contact():
     return props
 
 
-def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None):
+def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None, velocities=True):
     """A cup on a vertical PD-driven carriage descends onto the object, sucks, lifts 0.15 m.
-    Returns (lift of the object in m, last seal quality, attached body output)."""
+    Returns (lift of the object in m, last seal quality, attached body output); ``velocities``
+    connects the suction's optional body-velocity input (the draw-speed limit)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"),
                                            builder)
@@ -43,6 +44,8 @@ def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None):
     suction = builder.AddSystem(SuctionSystem(plant, cup, robot_models=[rig]))
     builder.Connect(scene_graph.get_query_output_port(), suction.get_query_input_port())
     builder.Connect(suction.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
+    if velocities:
+        builder.Connect(plant.get_body_spatial_velocities_output_port(), suction.get_body_velocities_input_port())
     L = cup.params.length
     above, touch = top_z + L + 0.03, top_z + L - 0.001
     heights = PiecewisePolynomial.FirstOrderHold([0, 0.4, 0.8, 1.6, 2.0], np.array([[above, touch, touch, above + 0.12,
@@ -75,6 +78,23 @@ def test_release_drops_the_object():
     assert lift < 0.01 and attached < 0  # lifted 0.15 m, then released with a blow-off pulse: back down
 
 
+def test_lifts_and_releases_a_thin_light_film():
+    """A 1.6 g, 4 mm film: the explicit pull is bounded for its mass, so it is drawn onto the lip
+    and carried instead of being shot through it (and skewered on the lip), and it drops on release."""
+    film = Box(0.2, 0.15, 0.004)
+    lift, quality, attached = lift_trial(film, 0.0016, RigidTransform([0, 0, 0.002]), 0.004)
+    assert lift > 0.10 and quality > 0.9 and attached >= 0
+    lift, _, attached = lift_trial(film, 0.0016, RigidTransform([0, 0, 0.002]), 0.004, release_at=1.8)
+    assert lift < 0.01 and attached < 0
+
+
+def test_lifts_without_the_velocity_input():
+    """The body-velocity input is optional (the stiffness bound alone keeps the pull stable)."""
+    lift, quality, attached = lift_trial(Box(0.1, 0.1, 0.01), 0.1, RigidTransform([0, 0, 0.005]), 0.01,
+                                         velocities=False)
+    assert lift > 0.10 and quality > 0.9 and attached >= 0
+
+
 def test_does_not_lift_an_object_heavier_than_the_vacuum_force():
     params = SuctionParams()
     mass = 1.5 * params.max_force / 9.81
@@ -104,3 +124,7 @@ def test_params_are_validated():
         SuctionParams(seal_tolerance=0.01, max_gap=0.005)
     with pytest.raises(ValueError, match="radius"):
         SuctionParams(radius=0.0)
+    with pytest.raises(ValueError, match="draw_stiffness"):
+        SuctionParams(draw_stiffness=2.0)
+    with pytest.raises(ValueError, match="draw_speed"):
+        SuctionParams(draw_speed=0.0)

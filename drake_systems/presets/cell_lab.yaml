@@ -21,7 +21,9 @@ suction:
   seal_threshold: 0.5
 planner:
   joint_speed: 2.2
-  descend_speed: 0.10
+  descend_speed: 0.05
   lift_height: 0.20
 max_trial_time: 14.0
-settle_max_time: 1.0
+settle_max_time: 1.5
+settle_v_tol: 0.01
+settle_w_tol: 0.2
