@@ -25,6 +25,7 @@ def test_demo_end_to_end_on_tiny_checkpoints(tmp_path):
     import shutil
 
     from conftest import make_toy_dataset
+
     from wastegan.seg.train import load_preset, train_segmenter
 
     data = make_toy_dataset(tmp_path / "toy", splits=(("train", 4),), size=(48, 64))

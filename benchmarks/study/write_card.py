@@ -16,7 +16,7 @@ def card(name: str, run: Path, metrics: dict, work: str, steps: int, ratio: floa
     info = json.loads((run / "run.json").read_text())
     summary_path = run / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    cfg, data = info["config"], info["data"]
+    cfg = info["config"]
     source = SOURCES.get(name)
     lines = [
         f"# Segmenter `{name}`",
