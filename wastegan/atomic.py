@@ -95,3 +95,14 @@ def torch_save(target: str | os.PathLike, obj: Any) -> None:
 
     with atomic_path(target) as tmp:
         torch.save(obj, tmp)
+
+
+def save_figure(fig: Any, target: str | os.PathLike, dpi: int = 120) -> Path:
+    """Save a matplotlib figure atomically (PNG by the target's suffix) and close it."""
+    import matplotlib.pyplot as plt
+
+    target = Path(target)
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return target

@@ -16,7 +16,7 @@ import numpy as np
 
 from drake_systems.trials.metrics import METRICS, summarize
 from drake_systems.trials.runner import safe_name
-from wastegan.atomic import atomic_path, write_json, write_text
+from wastegan.atomic import save_figure, write_json, write_text
 
 METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
 INCOMPLETE_WORDS = {"exclude": "are excluded from the rates", "fail": "count as failures (FPR: as picks)"}
@@ -87,14 +87,6 @@ def _short(rate: dict[str, Any]) -> str:
     return "n/a" if rate["n"] == 0 else f"{100 * rate['value']:.0f}% ({rate['k']}/{rate['n']})"
 
 
-def _save_figure(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-
-
 def bar_plot(summary: dict[str, Any], path: Path) -> None:
     """Grouped bars (A_C, A_G, FPR) per segmenter with asymmetric Wilson-interval error bars."""
     import matplotlib
@@ -117,7 +109,7 @@ def bar_plot(summary: dict[str, Any], path: Path) -> None:
     ax.set_ylabel(f"rate (Wilson {int(100 * summary['confidence'])}% CI)")
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
-    _save_figure(fig, path)
+    save_figure(fig, path)
 
 
 def montage(rows: list[dict[str, Any]], out: Path, name: str, path: Path) -> bool:
@@ -151,7 +143,7 @@ def montage(rows: list[dict[str, Any]], out: Path, name: str, path: Path) -> boo
             detail = "" if kind == "success" else "\n" + "\n".join(textwrap.wrap(reason, 45))
             ax.set_title(f"{kind}: {row['run_id']} ({what}){detail}", fontsize=8)
     fig.suptitle(name)
-    _save_figure(fig, path)
+    save_figure(fig, path)
     return True
 
 

@@ -37,7 +37,7 @@ from drake_systems.trials.executors import make_executor
 from drake_systems.trials.metrics import segmenter_summary
 from drake_systems.trials.protocol import build_protocol
 from drake_systems.trials.runner import TrialRunner
-from wastegan.atomic import atomic_path, write_json
+from wastegan.atomic import save_figure, write_json
 from wastegan.grasp.params import GraspParams
 
 # name -> (low, high, log scale). threshold depends on the score type (a probability or a logit).
@@ -256,6 +256,4 @@ def tradeoff_plot(rows: list[dict[str, Any]], best: dict[str, Any], max_fpr: flo
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    save_figure(fig, path)

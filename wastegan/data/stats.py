@@ -45,7 +45,7 @@ def plot_class_frequencies(series: dict[str, dict], out: str | os.PathLike, titl
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from wastegan.atomic import atomic_path
+    from wastegan.atomic import save_figure
     from wastegan.classes import CLASS_COLORS
 
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -64,8 +64,4 @@ def plot_class_frequencies(series: dict[str, dict], out: str | os.PathLike, titl
     if len(series) > 1:
         ax.legend()
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

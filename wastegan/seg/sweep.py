@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from wastegan.atomic import atomic_path, write_json, write_text
+from wastegan.atomic import save_figure, write_json, write_text
 from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
 from wastegan.data.layout import list_frames
@@ -192,11 +192,7 @@ def plot_miou_vs_ratio(rows: list[dict[str, Any]], out: str | os.PathLike, title
         ax.legend()
     fig.suptitle(title)
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str | os.PathLike],
