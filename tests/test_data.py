@@ -149,3 +149,24 @@ def test_atomic_writes_get_ordinary_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert target.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_cli_reports_input_errors_and_divergence_without_traceback():
+    import typer
+
+    from wastegan.cli.common import user_errors
+
+    @user_errors
+    def diverges():
+        raise FloatingPointError("loss became nan at epoch 2; the last good checkpoint is last.pt")
+
+    @user_errors
+    def bad_input():
+        raise DatasetError("x.png: not a readable image")
+
+    with pytest.raises(typer.Exit) as exit_info:
+        diverges()
+    assert exit_info.value.exit_code == 3
+    with pytest.raises(typer.Exit) as exit_info:
+        bad_input()
+    assert exit_info.value.exit_code == 2

@@ -26,6 +26,8 @@ def user_errors(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except FloatingPointError as err:  # a training loss became NaN/inf; the last good checkpoint is kept
+            fail(str(err), code=3)
         except USER_ERRORS as err:
             fail(str(err))
 

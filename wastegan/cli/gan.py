@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import fail, user_errors, wrote
+from wastegan.cli.common import user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -31,7 +31,7 @@ def train(
     from wastegan.config import to_dict
     from wastegan.gan.config import load_preset
     from wastegan.gan.perf import reuse_freed_memory
-    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer, TrainingDiverged
+    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer
 
     reuse_freed_memory()
     if steps < 1:
@@ -59,11 +59,7 @@ def train(
                              f"or choose another --out")
         trainer = GanTrainer(load_preset(preset or "wastegan", overrides), data, out, seed=seed,
                              unlabeled_root=unlabeled)
-    try:
-        summary = trainer.train(steps)
-    except TrainingDiverged as err:
-        fail(str(err), code=3)
-        return
+    summary = trainer.train(steps)
     print(f"{summary['steps']} steps, {summary['seconds_per_step']:.3f} s/step; {summary['perceptual_note']}")
     wrote("checkpoint", summary["checkpoint"])
     wrote("summary", out / "summary.json")

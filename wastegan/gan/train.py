@@ -53,7 +53,7 @@ CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
-class TrainingDiverged(RuntimeError):
+class TrainingDiverged(FloatingPointError):
     """A loss became NaN/inf; the offending step was not applied."""
 
 
