@@ -191,16 +191,13 @@ def place_bin_boxes(cfg: PlaceBinConfig, floor_z: float = 0.0) -> list[StaticBox
 
 def work_bin_boxes(surface) -> list[StaticBox]:
     """The scene surface as the planner knows it: a slab under the surface and the bin walls
-    (the same geometry ``drake_systems.scene.add_surface`` registers)."""
+    (the walls are ``drake_systems.scene.bin_walls``, which ``add_surface`` registers)."""
+    from drake_systems.scene import bin_walls
+
     boxes = [StaticBox("surface_slab", (4.0, 4.0, 0.1), (surface.center[0], surface.center[1], surface.height - 0.05))]
-    if surface.wall_height > 0:
-        t, h = surface.wall_thickness, surface.wall_height
-        (cx, cy), (sx, sy) = surface.work_center, surface.work_size
-        z = surface.height + h / 2
-        boxes += [StaticBox("work_wall_px", (t, sy + 2 * t, h), (cx + (sx + t) / 2, cy, z)),
-                  StaticBox("work_wall_nx", (t, sy + 2 * t, h), (cx - (sx + t) / 2, cy, z)),
-                  StaticBox("work_wall_py", (sx, t, h), (cx, cy + (sy + t) / 2, z)),
-                  StaticBox("work_wall_ny", (sx, t, h), (cx, cy - (sy + t) / 2, z))]
+    for i, (X, box) in enumerate(bin_walls(surface)):
+        center = tuple(float(v) for v in X.translation())
+        boxes.append(StaticBox(f"work_wall_{i}", (box.width(), box.depth(), box.height()), center))
     return boxes
 
 

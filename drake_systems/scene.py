@@ -469,7 +469,7 @@ class VisualGeometry:
         return instance
 
 
-def _bin_walls(spec: SurfaceSpec) -> list[tuple[RigidTransform, Box]]:
+def bin_walls(spec: SurfaceSpec) -> list[tuple[RigidTransform, Box]]:
     """Pose (in W) and box of each bin wall around the work area (none when wall_height is 0)."""
     if spec.wall_height <= 0:
         return []
@@ -486,7 +486,7 @@ def surface_visuals(spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste") 
     X_visual = RigidTransform([spec.center[0], spec.center[1], spec.height - SURFACE_THICKNESS / 2])
     visuals = [VisualGeometry(f"{prefix}_surface_visual", Mesh(str(folder / "visual.obj")), X_visual, SURFACE_LABEL)]
     colour = tuple(np.clip(np.asarray(spec.tint) * spec.brightness * 0.9 / 255, 0, 1).tolist()) + (1.0,)
-    for i, (X, box) in enumerate(_bin_walls(spec)):
+    for i, (X, box) in enumerate(bin_walls(spec)):
         visuals.append(VisualGeometry(f"{prefix}_wall_{i}_visual", box, X, SURFACE_LABEL, colour))
     return visuals
 
@@ -515,7 +515,7 @@ def add_surface(plant, spec: SurfaceSpec, cache: MeshCache, prefix: str = "waste
     ids.append(plant.RegisterCollisionGeometry(world, HalfSpace.MakePose([0, 0, 1], [0, 0, spec.height]),
                                                HalfSpace(), f"{prefix}_surface_collision",
                                                contact_properties(SURFACE_FRICTION)))
-    for i, (X, box) in enumerate(_bin_walls(spec)):
+    for i, (X, box) in enumerate(bin_walls(spec)):
         if visuals:
             plant.RegisterVisualGeometry(world, visuals[1 + i].instance())
         ids.append(plant.RegisterCollisionGeometry(world, X, box, f"{prefix}_wall_{i}_collision",
