@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from wastegan.cli.main import app
 from wastegan.gan.config import load_preset
-from wastegan.gan.quality import kernel_inception_distance, mmd2_unbiased, polynomial_kernel, scale_by_real
+from wastegan.gan.quality import kernel_inception_distance, mmd2_unbiased, normalize_features, polynomial_kernel
 from wastegan.gan.train import GanTrainer
 from wastegan.seg.train import load_preset as load_seg_preset
 from wastegan.seg.train import train_segmenter
@@ -125,15 +125,19 @@ def test_cli_needs_exactly_one_source(tiny_study, tmp_path):
     assert not (tmp_path / "q.json").exists()
 
 
-def test_scaling_by_the_real_rms_makes_kid_independent_of_feature_units():
+def test_per_image_normalisation_bounds_the_kernel_and_ignores_feature_units():
     rng = np.random.default_rng(2)
     a, b = rng.normal(1.0, 2.0, size=(200, 6)), rng.normal(1.3, 2.0, size=(200, 6))
-    ra, rb, scale = scale_by_real(a, b)
-    assert scale == pytest.approx(np.sqrt(np.mean(a ** 2)))
-    assert np.mean(np.sum(ra ** 2, axis=1)) / 6 == pytest.approx(1.0)
-    assert np.allclose(rb, b / scale)
-    small = scale_by_real(1e-4 * a, 1e-4 * b)  # features of any magnitude give the same KID
-    kid = kernel_inception_distance(small[0], small[1], n_subsets=5, subset_size=100)["kid"]
-    assert kid == pytest.approx(kernel_inception_distance(ra, rb, n_subsets=5, subset_size=100)["kid"])
-    zeros = np.zeros((4, 3))  # an all-zero real set keeps scale 1 instead of dividing by zero
-    assert scale_by_real(zeros, zeros + 1)[2] == 1.0
+    a[0] *= 1e3  # one heavy-tailed image must not dominate the estimate
+    na, nb = normalize_features(a), normalize_features(b)
+    assert np.allclose(np.linalg.norm(na, axis=1), np.sqrt(6))
+    assert polynomial_kernel(na, nb).max() <= 8.0 + 1e-9 and polynomial_kernel(na, nb).min() >= 0.0
+    assert np.allclose(na[0], normalize_features(a[:1] * 1e-3)[0])  # only the direction counts
+    kid = kernel_inception_distance(normalize_features(1e-4 * a), normalize_features(1e-4 * b), n_subsets=5,
+                                    subset_size=100)["kid"]
+    assert kid == pytest.approx(kernel_inception_distance(na, nb, n_subsets=5, subset_size=100)["kid"])
+    same = kernel_inception_distance(normalize_features(a[:100]), normalize_features(a[100:]), 20, 100)["kid"]
+    assert abs(same) < kernel_inception_distance(na, nb, n_subsets=20, subset_size=100)["kid"]
+    zeros = np.zeros((4, 3))  # an all-zero feature vector has no direction and stays zero
+    assert np.array_equal(normalize_features(zeros), zeros)
+

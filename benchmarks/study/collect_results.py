@@ -70,21 +70,27 @@ def val_miou(c: dict) -> float | None:
 
 def paired_gain(cells: list[dict], a: str, b: str, ratios: list[float], test: str) -> dict[str, Any] | None:
     """Mean over ratios > 0 of mIoU(a, r) − mIoU(b, r), computed per seed, then mean ± 95% t-interval over
-    seeds; b may be REAL_ONLY (its ratio-0 cell of the same seed). In mIoU points (× 100)."""
-    per_seed: dict[int, list[float]] = {}
+    seeds; b may be REAL_ONLY (its ratio-0 cell of the same seed). In mIoU points (× 100).
+
+    With an uneven design (some ratios run at fewer seeds) the average is taken over the ratios that have
+    every seed of the best-covered ratio, so each seed's value averages the same ratios."""
+    diffs: dict[float, dict[int, float]] = {}
     for r in (r for r in ratios if r > 0):
         va = seed_values(cells, a, r, test_miou(test))
         vb = seed_values(cells, b, 0.0 if b == REAL_ONLY else r, test_miou(test))
-        for seed in va.keys() & vb.keys():
-            per_seed.setdefault(seed, []).append(100.0 * (va[seed] - vb[seed]))
-    if not per_seed:
+        common = va.keys() & vb.keys()
+        if common:
+            diffs[r] = {seed: 100.0 * (va[seed] - vb[seed]) for seed in common}
+    if not diffs:
         return None
-    values = np.array([np.mean(v) for _, v in sorted(per_seed.items())])
+    seeds = max((set(d) for d in diffs.values()), key=lambda d: (len(d), sorted(d)))
+    used = sorted(r for r, d in diffs.items() if seeds <= d.keys())
+    values = np.array([np.mean([diffs[r][seed] for r in used]) for seed in sorted(seeds)])
     n = len(values)
     mean = float(values.mean())
-    result = {"a": a, "b": b, "test": test, "mean_points": mean, "seeds": sorted(per_seed), "n_seeds": n,
-              "per_seed_points": values.tolist(), "std_points": float(values.std(ddof=1)) if n > 1 else None,
-              "ci95_points": None, "p_value": None}
+    result = {"a": a, "b": b, "test": test, "mean_points": mean, "seeds": sorted(seeds), "n_seeds": n,
+              "ratios": used, "per_seed_points": values.tolist(),
+              "std_points": float(values.std(ddof=1)) if n > 1 else None, "ci95_points": None, "p_value": None}
     if n > 1:
         sem = values.std(ddof=1) / math.sqrt(n)
         half = float(scipy_stats.t.ppf(0.975, n - 1) * sem)
@@ -115,18 +121,21 @@ def select(work: Path) -> dict[str, Any]:
     for source in ("wastegan", "semanticgan"):
         if source not in study["gans"]:
             continue
-        table = {r: seed_values(cells, source, r, val_miou) for r in study["ratios"] if r > 0}
-        means = {r: float(np.mean(list(v.values()))) for r, v in table.items() if v}
-        if not means:
+        table = {r: v for r in study["ratios"] if r > 0 for v in [seed_values(cells, source, r, val_miou)] if v}
+        if not table:
             raise SystemExit(f"error: no finished sweep cell with a validation mIoU for {source}")
+        # Only ratios run at the most seeds compete, so a one-seed ratio cannot win on seed luck.
+        most = max(len(v) for v in table.values())
+        means = {r: float(np.mean(list(v.values()))) for r, v in table.items() if len(v) == most}
         best = max(sorted(means), key=lambda r: means[r])  # sorted + strict max: ties go to the smaller ratio
-        candidates[source] = {f"{r:g}": {"val_miou_mean": m, "n_seeds": len(table[r])} for r, m in means.items()}
+        candidates[source] = {f"{r:g}": {"val_miou_mean": float(np.mean(list(v.values()))), "n_seeds": len(v),
+                                         "competes": r in means} for r, v in table.items()}
         roles[source] = {"source": source, "ratio": best, "trial_name": f"{source}_r{best:g}",
                          "checkpoint": checkpoint(source, best), "val_miou_mean": means[best]}
     roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle"}
-    selection = {"rule": "per source, the ratio > 0 with the highest mean validation mIoU over seeds (ties: the "
-                         "smaller ratio); the checkpoint of the first seed at that ratio; no-aug = the real-only "
-                         "cell of the first seed. No test split is used.",
+    selection = {"rule": "per source, among the ratios > 0 run at the most seeds, the one with the highest mean "
+                         "validation mIoU over seeds (ties: the smaller ratio); the checkpoint of the first seed at "
+                         "that ratio; no-aug = the real-only cell of the first seed. No test split is used.",
                  "first_seed": first, "roles": roles, "candidates": candidates}
     write_json(work / "selection.json", selection)
     for name, role in roles.items():
@@ -277,7 +286,8 @@ def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
     if g is None:
         return f"{what}: not measured (no paired cells)."
     seeds = f"{g['n_seeds']} seed{'s' if g['n_seeds'] != 1 else ''}"
-    text = f"{what}: {g['mean_points']:+.1f} mIoU points on average over the ratios > 0 ({seeds}"
+    over = ", ".join(f"{r:g}" for r in g.get("ratios", []))
+    text = f"{what}: {g['mean_points']:+.1f} mIoU points on average over ratios {over} ({seeds}"
     if g["ci95_points"] is not None:
         lo, hi = g["ci95_points"]
         text += f", 95% CI [{lo:+.1f}, {hi:+.1f}])"
@@ -361,12 +371,32 @@ def describe_trials(trials: dict | None, selection: dict | None) -> list[str]:
     return out
 
 
-def findings(study: dict, gans: dict, seg: dict, trials: dict | None, selection: dict | None) -> list[str]:
+def describe_plan(plan: list[dict]) -> str:
+    return "; ".join(f"{', '.join(g['sources'])} at ratios {', '.join(f'{r:g}' for r in g['ratios'])} × seeds "
+                     f"{', '.join(map(str, g['seeds']))}" for g in plan)
+
+
+def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None,
+             selection: dict | None) -> list[str]:
     out = [f"Scale of this run: GANs and segmenters at {study['resolution']}² (the paper: 256²), "
            f"{study['gan_steps']} GAN steps of batch {study['gan_batch']}, {study['frames']['plant_train']} labeled "
            f"plant frames, segmenter preset `{study['seg_preset']}` for {study['seg_epochs']} epoch(s), seeds "
            f"{', '.join(map(str, study['seeds']))}, ratios {', '.join(f'{r:g}' for r in study['ratios'])}, "
-           f"{study['trial_runs']} + {study['paper_only_runs']} robot runs per segmenter (scale '{study['scale']}')."]
+           f"{study['trial_runs']} + {study['paper_only_runs']} robot runs per segmenter (scale '{study['scale']}')"
+           + (f"; sweep cells: {describe_plan(study['sweep_plan'])}." if study.get("sweep_plan") else ".")]
+    kimg = study["gan_steps"] * study["gan_batch"] / 1000
+    out.append(f"GAN training length: {study['gan_steps']} steps × {study['gan_batch']} = {kimg:g}k real images shown "
+               "to the discriminators. StyleGAN2-family GANs are usually trained on thousands of k images, so "
+               "at this length the samples are those of the start of training (see the grids).")
+    real = data["class_frequencies"].get("plant train (real)")
+    if real:
+        share = lambda f: sum(f[c] for c in CLASS_NAMES[1:])  # noqa: E731 - contaminant pixel share
+        synth = [(g, data["class_frequencies"][g]) for g in study["gans"] if g in data["class_frequencies"]]
+        if synth:
+            out.append(f"Contaminant pixels (classes 1-4) in the masks: real train {100 * share(real):.1f}%, "
+                       + ", ".join(f"{g} {100 * share(f):.2f}%" for g, f in synth)
+                       + ". A synthetic set whose masks are (nearly) all background teaches the segmenter to "
+                       "predict background, whatever its images look like.")
     t = PRIMARY_TEST
     out.append(describe_gain(find_gain(seg, t, "wastegan", REAL_ONLY), "wasteGAN augmentation vs real-only "
                              "(plant test)", PAPER_MIOU_GAIN_VS_REAL))
@@ -449,6 +479,9 @@ def markdown(study, times, data, gans, seg, selection, trials, bars, found) -> s
     if ref:
         lines.append(f"| *real train frames (reference)* | — | — | — | {1000 * ref['kid']:.2f} ± "
                      f"{1000 * ref['kid_std']:.2f} | — | — |")
+    if any(r["train_seconds"] is None or r["seconds_per_step"] is None for r in gans["rows"]):
+        lines += ["", "n/a in the time columns: that GAN's checkpoint was already trained when this study ran "
+                  "(its `gan train` resumed a finished run), so no training time was measured here."]
     lines += ["", "Sample grids: images on top, their generated masks (class colours) below, from the EMA "
               "generator at the last step.", "", "## Segmentation: mIoU versus synthetic ratio", ""]
     lines += [f"{seg['n_cells']} cells (one segmenter each, trained from scratch), "
@@ -467,15 +500,16 @@ def markdown(study, times, data, gans, seg, selection, trials, bars, found) -> s
             ious = " | ".join("n/a" if r["iou_mean"][c] is None else f"{r['iou_mean'][c]:.3f}" for c in CLASS_NAMES)
             lines.append(f"| {r['source']} | {r['ratio']:g} | {r['miou_mean']:.3f} ± {r['miou_std']:.3f} | "
                          f"{delta} | {r['n']} | {ious} |")
-        lines += ["", "| comparison (paired by seed, mean over ratios > 0) | mIoU points | 95% CI | seeds | "
-                  "paper |", "|---|---|---|---|---|"]
+        lines += ["", "| comparison (paired by seed, mean over the ratios listed) | ratios | mIoU points | 95% CI | "
+                  "seeds | paper |", "|---|---|---|---|---|---|"]
         paper = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL, ("wastegan", "semanticgan"):
                  PAPER_MIOU_GAIN_VS_SEMANTICGAN}
         for g in seg["gains"].get(test, []):
             ci = "n/a (1 seed)" if g["ci95_points"] is None else \
                 f"[{g['ci95_points'][0]:+.1f}, {g['ci95_points'][1]:+.1f}]"
             p = paper.get((g["a"], g["b"])) if test == PRIMARY_TEST else None
-            lines.append(f"| {g['a']} − {g['b']} | {g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
+            lines.append(f"| {g['a']} − {g['b']} | {', '.join(f'{r:g}' for r in g['ratios'])} | "
+                         f"{g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
                          f"{'—' if p is None else f'{p:+.1f}'} |")
         lines.append("")
     lines += ["### Validation mIoU (used to pick the robot segmenters)", "",
@@ -529,7 +563,7 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     selection = read_json(work / "selection.json")
     trials = read_json(work / "trials" / "summary.json")
     bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
-    found = findings(study, gans, seg, trials, selection)
+    found = findings(study, data, gans, seg, trials, selection)
     result = {"study": study, "timings_seconds": times, "data": data, "gans": gans, "segmentation": seg,
               "selection": selection, "trials": trials, "paper": {
                   "miou_gain_vs_real_points": PAPER_MIOU_GAIN_VS_REAL,

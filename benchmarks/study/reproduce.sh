@@ -10,7 +10,8 @@
 #   7. the paper's robot protocol for no-aug, best wasteGAN, best semanticGAN and the oracle;
 #   8. collect everything into RESULTS.md + results.json + figures/ (benchmarks/study/collect_results.py).
 #
-#   SCALE=full  WORK=out/study       bash benchmarks/study/reproduce.sh   # the study; writes docs/RESULTS.md
+#   SCALE=full  WORK=out/study       bash benchmarks/study/reproduce.sh   # the study as specified (~2 CPU-days)
+#   SCALE=cpu   WORK=out/study_cpu   bash benchmarks/study/reproduce.sh   # the 2-core budget behind docs/RESULTS.md
 #   SCALE=quick WORK=/tmp/study_quick bash benchmarks/study/reproduce.sh  # minutes; writes $WORK/docs/
 #
 # Every variable below can be set in the environment to override its scale default. Every step resumes:
@@ -29,10 +30,17 @@ case "$SCALE" in
            "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" \
            "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study}" "${DOCS:=docs}" \
            "${THREADS:=2}" "${WORKERS:=2}" ;;
+  cpu)   : "${SIZE:=64}" "${GAN_STEPS:=450}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
+           "${N_LAB:=100}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=20}" "${RUNS:=58}" \
+           "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study_cpu}" "${DOCS:=docs}" "${THREADS:=1}" "${WORKERS:=2}" \
+           "${GAN_LR:=0.001}" "${GAN_LR_MAPPING:=0.00001}" "${GAN_EMA:=0.99}" "${GAN_SAMPLE_EVERY:=100}"
+         # Three seeds at ratios 0-2.5 for the two GANs the paper compares, ratios 5 and 10 at the first
+         # seed, the ablations at the first seed; ratio 25 (2600 frames an epoch) is left to the full scale.
+         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 wastegan,semanticgan:5:0 wastegan,semanticgan:10:0 no_limc,no_genxl:1,2.5,5:0}" ;;
   quick) : "${SIZE:=32}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
            "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;
-  *) echo "SCALE must be 'full' or 'quick', got '$SCALE'" >&2; exit 2 ;;
+  *) echo "SCALE must be 'full', 'cpu' or 'quick', got '$SCALE'" >&2; exit 2 ;;
 esac
 : "${DOCS:=$WORK/docs}"                       # quick runs never touch the repository's docs/
 : "${GANS:=wastegan semanticgan no_limc no_genxl}"
@@ -40,12 +48,24 @@ esac
 : "${KID_N:=1000}"                            # images per set for KID (capped at the set sizes)
 : "${CHECKPOINT_EVERY:=50}"                   # GAN checkpoint interval (steps): an interruption loses little
 : "${TRIAL_BUDGET:=300}"                      # seconds per robot trial before it is stopped
+# GAN training overrides of the presets' train section (empty: the preset's own value). The paper's lr
+# (1e-4, mapping 1e-6) and EMA (0.997) assume many thousand GPU steps; the cpu scale allows a few
+# hundred, so it uses 1e-3 (mapping 1e-5, StyleGAN2's ratio of 0.01) and a shorter EMA memory.
+: "${GAN_LR:=}" "${GAN_LR_MAPPING:=}" "${GAN_EMA:=}" "${GAN_SAMPLE_EVERY:=}"
+# The sweep as space-separated SOURCES:RATIOS:SEEDS groups (comma lists); default: every GAN at every
+# ratio and seed. Cells shared by groups (the real-only ones) train once.
+: "${SWEEP_PLAN:=${GANS// /,}:$RATIOS:$SEEDS}"
+: "${UNTIL:=report}"                          # gans / sweep: stop after that stage (split a run across jobs)
 export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
 
 PLANT=$WORK/data/plant
 LAB=$WORK/data/lab
 SWEEP=$WORK/sweep
 FIRST_SEED=${SEEDS%%,*}
+# Every ratio of the plan, for the report and the synthetic set size.
+RATIOS=$($PY -c "
+plan = '$SWEEP_PLAN'.split()
+print(','.join(f'{r:g}' for r in sorted({float(r) for g in plan for r in g.split(':')[1].split(',')})))")
 MAX_RATIO=$($PY -c "print(max(float(r) for r in '$RATIOS'.split(',')))")
 N_GEN=$($PY -c "print(max(1, round($MAX_RATIO * $N_TRAIN)))")
 mkdir -p "$WORK/presets" "$WORK/quality" "$WORK/logs"
@@ -74,6 +94,10 @@ write_json(sys.argv[1], {
     "seeds": [int(s) for s in "$SEEDS".split(",")], "seed": $SEED, "seg_preset": "$SEG_PRESET",
     "seg_epochs": $EPOCHS, "trial_runs": $RUNS, "paper_only_runs": $PAPER_ONLY_RUNS, "kid_n": $KID_N,
     "threads": $THREADS, "workers": $WORKERS,
+    "sweep_plan": [{"sources": g.split(":")[0].split(","), "ratios": [float(r) for r in g.split(":")[1].split(",")],
+                    "seeds": [int(s) for s in g.split(":")[2].split(",")]} for g in "$SWEEP_PLAN".split()],
+    "gan_train_overrides": {k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"),
+                            ("lr_mapping", "$GAN_LR_MAPPING"), ("ema_decay", "$GAN_EMA")) if v},
     "command": "SCALE=$SCALE WORK=$WORK bash benchmarks/study/reproduce.sh",
 })
 EOF
@@ -93,10 +117,11 @@ for gan in $GANS; do
 import sys
 from wastegan.config import save_yaml
 from wastegan.gan.config import load_preset
-save_yaml(load_preset(sys.argv[1], {"model": {"resolution": $SIZE},
-                                    "train": {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
-                                              "sample_every": max($CHECKPOINT_EVERY, $GAN_STEPS // 4)}}),
-          sys.argv[2])
+train = {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
+         "sample_every": int("$GAN_SAMPLE_EVERY" or max($CHECKPOINT_EVERY, $GAN_STEPS // 4))}
+train.update({k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"), ("lr_mapping", "$GAN_LR_MAPPING"),
+                                       ("ema_decay", "$GAN_EMA")) if v})
+save_yaml(load_preset(sys.argv[1], {"model": {"resolution": $SIZE}, "train": train}), sys.argv[2])
 EOF
   run=$WORK/gan/$gan
   done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
@@ -109,6 +134,7 @@ print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
   stage "gan_generate_$gan" $WG gan generate --checkpoint "$run/checkpoint.pt" --n "$N_GEN" \
       --out "$WORK/synthetic/$gan" --seed "$SEED"
 done
+[ "$UNTIL" = gans ] && exit 0
 
 # --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
 SEG_YAML=$WORK/presets/segmenter.yaml
@@ -118,12 +144,13 @@ from wastegan.config import save_yaml
 from wastegan.seg.train import load_preset
 save_yaml(load_preset("$SEG_PRESET", image_size=$SIZE, epochs=$EPOCHS), sys.argv[1])
 EOF
-sources=(); for gan in $GANS; do sources+=(--synthetic "$gan=$WORK/synthetic/$gan"); done
-sweep() {  # RATIOS SEEDS
-  $WG seg sweep --real "$PLANT" "${sources[@]}" --ratios "$1" --seeds "$2" --test "lab=$LAB" \
+sweep() {  # SOURCES RATIOS SEEDS (comma lists)
+  local sources=() name
+  for name in ${1//,/ }; do sources+=(--synthetic "$name=$WORK/synthetic/$name"); done
+  $WG seg sweep --real "$PLANT" "${sources[@]}" --ratios "$2" --seeds "$3" --test "lab=$LAB" \
       --preset "$SEG_YAML" --threads "$THREADS" --out "$SWEEP"
 }
-stage sweep_real_only sweep 0 "$FIRST_SEED"
+stage sweep_real_only sweep "" 0 "$FIRST_SEED"
 FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n 1)
 
 # --- 4. GAN quality: KID vs plant test, plus the real-train reference --------------------------------
@@ -137,7 +164,11 @@ kid real_train --synthetic "$PLANT" --synthetic-split train --resolution "$SIZE"
 for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan"; done
 
 # --- 5b. the full sweep -----------------------------------------------------------------------------
-stage sweep sweep "$RATIOS" "$SEEDS"
+for group in $SWEEP_PLAN; do
+  IFS=: read -r g_sources g_ratios g_seeds <<< "$group"
+  stage "sweep_$g_sources" sweep "$g_sources" "$g_ratios" "$g_seeds"
+done
+[ "$UNTIL" = sweep ] && exit 0
 
 # --- 6. selection by validation mIoU; 7. robot trials ------------------------------------------------
 $PY benchmarks/study/collect_results.py select --work "$WORK"

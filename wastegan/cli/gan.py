@@ -60,7 +60,8 @@ def train(
         trainer = GanTrainer(load_preset(preset or "wastegan", overrides), data, out, seed=seed,
                              unlabeled_root=unlabeled)
     summary = trainer.train(steps)
-    print(f"{summary['steps']} steps, {summary['seconds_per_step']:.3f} s/step; {summary['perceptual_note']}")
+    rate = "no step run" if summary["seconds_per_step"] is None else f"{summary['seconds_per_step']:.3f} s/step"
+    print(f"{summary['steps']} steps, {rate}; {summary['perceptual_note']}")
     wrote("checkpoint", summary["checkpoint"])
     wrote("summary", out / "summary.json")
     wrote("samples", out / "samples")

@@ -15,11 +15,12 @@ of one distribution give values scattered around 0 (slightly negative values are
 
 The features are not Inception's (nothing is downloaded): they come from a network trained here, the
 encoder of a segmenter trained on the real frames (``wastegan.seg.Segmenter``), as the global average
-of its deepest encoder stage. Unlike Inception's pool features these have no fixed range, and the
-kernel's 1/d scale assumes features of order one, so both sets are divided by one scalar, the real
-set's root-mean-square feature value (so that E‖x‖²/d = 1 over the real set). A single scalar for both
-sets keeps the geometry of the features (a per-dimension standardisation would blow up dimensions the
-real set barely uses), and it makes KID independent of the network's arbitrary activation scale.
+of its deepest encoder stage. Unlike Inception's pool features these have no fixed range and are heavy
+tailed: for a small encoder trained on 100 frames a few images have feature norms fifty times the
+median, and under the cubic kernel those few pairs would dominate every estimate. So each feature
+vector is scaled to norm sqrt(d) (``normalize_features``); xᵀy/d is then the cosine similarity, the
+kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
+network's arbitrary activation scale.
 
 Images enter the network as GAN training sees the real data: short side resized to the GAN's
 resolution, a seeded random square crop and flip, then resized to the segmenter's ``image_size`` and
@@ -86,11 +87,11 @@ def kernel_inception_distance(real: np.ndarray, fake: np.ndarray, n_subsets: int
             "subset_size": int(size), "n_subsets": int(n_subsets), "n_real": len(real), "n_fake": len(fake)}
 
 
-def scale_by_real(real: np.ndarray, fake: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Both (N, d) sets divided by the real set's RMS feature value s = sqrt(mean(real²)); returns s too."""
-    rms = float(np.sqrt(np.mean(np.square(real))))
-    scale = rms if rms > 0 else 1.0
-    return real / scale, fake / scale, scale
+def normalize_features(x: np.ndarray) -> np.ndarray:
+    """(N, d) -> (N, d) with every row scaled to norm sqrt(d), so xᵀy / d is the cosine similarity; a zero
+    row stays zero (it has no direction)."""
+    norms = np.linalg.norm(x, axis=1, keepdims=True)
+    return np.where(norms > 0, x * (np.sqrt(x.shape[1]) / np.where(norms > 0, norms, 1.0)), 0.0)
 
 
 # --- the feature network ----------------------------------------------------------------------------
@@ -211,12 +212,13 @@ def measure_kid(*, real_root: str | os.PathLike, features: str | os.PathLike,
     elif fake_images.shape[1] != resolution:
         fake_images = np.stack([resize_short_side(im, resolution) for im in fake_images])
     real_images = dataset_crops(real_root, real_split, resolution, n, seed)
-    real_features, fake_features, scale = scale_by_real(net(real_images), net(fake_images))
+    real_features, fake_features = normalize_features(net(real_images)), normalize_features(net(fake_images))
     result = kernel_inception_distance(real_features, fake_features, n_subsets, subset_size, seed)
     return {
         **result,
         "definition": KID_DEFINITION,
-        "feature_scaling": {"divided_by": scale, "rule": "root-mean-square feature value of the real set"},
+        "feature_scaling": {"rule": "each feature vector scaled to norm sqrt(d): the kernel acts on cosine "
+                                    "similarities"},
         "resolution": int(resolution),
         "seed": seed,
         "real": {"root": str(real_root), "split": real_split},

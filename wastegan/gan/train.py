@@ -345,7 +345,9 @@ class GanTrainer:
         elapsed = time.perf_counter() - t0
         summary = {
             "preset": self.cfg.name, "steps": self.step, "steps_this_run": self.step - start,
-            "seconds_per_step": elapsed / max(1, self.step - start), "checkpoint": str(self.checkpoint_path),
+            # None when this invocation ran no step (a resume of a finished run): no time was measured.
+            "seconds_per_step": elapsed / (self.step - start) if self.step > start else None,
+            "checkpoint": str(self.checkpoint_path),
             "perceptual_backbone": self.perceptual_backbone, "perceptual_note": self.perceptual_note,
             "final_losses": self.last_losses, "seed": self.seed, "data_root": self.data_root,
         }
