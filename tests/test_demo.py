@@ -16,7 +16,7 @@ def test_missing_demo_segmenter_is_a_clear_error(tmp_path):
         demo_segmenters(tmp_path)
     result = CliRunner().invoke(app, ["demo", "--models", str(tmp_path), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
-    assert "make_demo_models.sh" in result.output
+    assert "reproduce.sh" in result.output
 
 
 @pytest.mark.slow

@@ -393,11 +393,26 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None
         share = lambda f: sum(f[c] for c in CLASS_NAMES[1:])  # noqa: E731 - contaminant pixel share
         synth = [(g, data["class_frequencies"][g]) for g in study["gans"] if g in data["class_frequencies"]]
         if synth:
-            out.append(f"Contaminant pixels (classes 1-4) in the masks: real train {100 * share(real):.1f}%, "
-                       + ", ".join(f"{g} {100 * share(f):.2f}%" for g, f in synth)
-                       + ". A synthetic set whose masks are (nearly) all background teaches the segmenter to "
-                       "predict background, whatever its images look like.")
+            text = (f"Contaminant pixels (classes 1-4) in the masks: real train {100 * share(real):.1f}%, "
+                    + ", ".join(f"{g} {100 * share(f):.2f}%" for g, f in synth) + ".")
+            empty = [g for g, f in synth if share(f) < 0.1 * share(real)]
+            crowded = [g for g, f in synth if share(f) > 3.0 * share(real)]
+            if empty:
+                text += (f" The masks of {', '.join(empty)} are nearly all background (under a tenth of the real "
+                         "share): such pairs teach the segmenter to call objects background.")
+            if crowded:
+                text += (f" {', '.join(crowded)} label{'s' if len(crowded) == 1 else ''} over three times the real "
+                         "share as contaminants.")
+            out.append(text)
     t = PRIMARY_TEST
+    real_row = next((r for r in seg["summary"].get(t, []) if r["source"] == REAL_ONLY), None)
+    if real_row:
+        missed = [c for c in CLASS_NAMES if (real_row["iou_mean"].get(c) or 0.0) < 0.01]
+        if missed:
+            out.append(f"The real-only segmenter at {study['resolution']}² finds almost none of "
+                       f"{', '.join(missed)} (plant-test IoU < 0.01, {real_row['n']} seed(s)); its mIoU "
+                       f"{real_row['miou_mean']:.3f} comes from the other classes. Frames are resized so that "
+                       f"their short side is {study['resolution']} px, and small objects shrink to a few pixels.")
     out.append(describe_gain(find_gain(seg, t, "wastegan", REAL_ONLY), "wasteGAN augmentation vs real-only "
                              "(plant test)", PAPER_MIOU_GAIN_VS_REAL))
     out.append(describe_gain(find_gain(seg, t, "wastegan", "semanticgan"), "wasteGAN vs semanticGAN augmentation "

@@ -8,7 +8,8 @@
 #   5. the ratio sweep of the segmenter for every synthetic source and seed, tested on plant and lab test;
 #   6. pick the best wasteGAN and semanticGAN ratio by mean VALIDATION mIoU over seeds (no test peeking);
 #   7. the paper's robot protocol for no-aug, best wasteGAN, best semanticGAN and the oracle;
-#   8. collect everything into RESULTS.md + results.json + figures/ (benchmarks/study/collect_results.py).
+#   8. collect everything into RESULTS.md + results.json + figures/ (benchmarks/study/collect_results.py);
+#   9. ship the robot segmenters with their cards as the demo's models (models/segmenters/; not at quick scale).
 #
 #   SCALE=full  WORK=out/study       bash benchmarks/study/reproduce.sh   # the study as specified (~2 CPU-days)
 #   SCALE=cpu   WORK=out/study_cpu   bash benchmarks/study/reproduce.sh   # the 2-core budget behind docs/RESULTS.md
@@ -55,6 +56,8 @@ esac
 # The sweep as space-separated SOURCES:RATIOS:SEEDS groups (comma lists); default: every GAN at every
 # ratio and seed. Cells shared by groups (the real-only ones) train once.
 : "${SWEEP_PLAN:=${GANS// /,}:$RATIOS:$SEEDS}"
+# Where the robot segmenters are shipped as the demo's models (empty: not shipped).
+if [ "$SCALE" = quick ]; then : "${SHIP:=}"; else : "${SHIP:=models/segmenters}"; fi
 : "${UNTIL:=report}"                          # gans / sweep: stop after that stage (split a run across jobs)
 export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
 
@@ -182,3 +185,6 @@ stage trials $WG sim trials "${trial_args[@]}" --runs "$RUNS" --paper-only-runs 
 
 # --- 8. the report ----------------------------------------------------------------------------------
 $PY benchmarks/study/collect_results.py report --work "$WORK" --docs "$DOCS"
+
+# --- 9. the robot segmenters become the demo's models -------------------------------------------------
+if [ -n "$SHIP" ]; then $PY benchmarks/study/write_card.py --work "$WORK" --out "$SHIP"; fi

@@ -1,85 +1,106 @@
-"""Write the Markdown card of a shipped segmenter: the commands that produced it, data, seed, metrics."""
+"""Ship the study's robot segmenters as the demo's models: copy each selected checkpoint into
+models/segmenters/ and write its Markdown card (the command that made it, data, seed, selection, metrics).
+
+    write_card.py --work WORK --out models/segmenters
+
+Reads WORK/selection.json (collect_results.py select) and, for each role's sweep cell, its run.json,
+summary.json and test.json. The demo's names: no_aug, wastegan_aug, semanticgan_aug.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from pathlib import Path
+from typing import Any
 
 from wastegan.atomic import write_text
 from wastegan.classes import CLASS_NAMES
+from wastegan.data.stats import class_frequencies
 
-SOURCES = {"no_aug": None, "wastegan_aug": "wastegan", "semanticgan_aug": "semanticgan"}
+DEMO_NAMES = {"no_aug": "no_aug", "wastegan": "wastegan_aug", "semanticgan": "semanticgan_aug"}
+TEST_LABELS = {"test": "plant test", "lab": "lab test (domain shift)"}
 
 
-def card(name: str, run: Path, metrics: dict, work: str, steps: int, ratio: float, size: int) -> str:
-    info = json.loads((run / "run.json").read_text())
-    summary_path = run / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    cfg = info["config"]
-    source = SOURCES.get(name)
+def metrics_table(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    tests = list(metrics)
+    lines = ["| class | " + " | ".join(TEST_LABELS.get(t, t) for t in tests) + " |",
+             "|---|" + "---|" * len(tests)]
+    for cls in CLASS_NAMES:
+        cells = [metrics[t]["iou"].get(cls) for t in tests]
+        lines.append(f"| {cls} | " + " | ".join("n/a" if v is None else f"{v:.3f}" for v in cells) + " |")
+    lines.append("| **mIoU** | " + " | ".join(f"**{metrics[t]['miou']:.3f}**" for t in tests) + " |")
+    return lines
+
+
+def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> str:
+    config = json.loads((cell / "run.json").read_text())["config"]
+    summary = json.loads((cell / "summary.json").read_text())
+    result = json.loads((cell / "test.json").read_text())
+    data = summary["data"]
     lines = [
         f"# Segmenter `{name}`",
         "",
-        f"{cfg['arch']} / {cfg['encoder']} at {cfg['image_size']}², random initialisation (no pretrained "
-        f"weights), trained {cfg['epochs']} epochs, batch {cfg['batch_size']}, AdamW lr {cfg['lr']} "
-        f"wd {cfg['weight_decay']} OneCycle, class weighting `{cfg['class_weighting']}`, seed {cfg['seed']}.",
+        f"{config['arch']} / {config['encoder']} at {config['image_size']}², random initialisation (no "
+        f"pretrained weights), {config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
+        f"wd {config['weight_decay']} with OneCycle, class weighting `{config['class_weighting']}`, seed "
+        f"{summary['seed']}. Best validation mIoU {summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); "
+        "this checkpoint holds those weights.",
         "",
         "## Data",
         "",
-        f"- real: 100 rendered `plant` train frames (`wastegan data render --domain plant --split train --n 100 "
-        f"--seed {cfg['seed']}`), validation on 40 `plant` val frames",
+        f"- real: the {data['n_real']} rendered `plant` train frames of the study; validation on `plant` val",
     ]
-    if source:
-        from wastegan.data.stats import class_frequencies
-
-        freqs = class_frequencies(Path(work) / f"synthetic_{source}")["frequencies"]
-        contaminants = 1.0 - freqs["background"]
-        lines.append(f"- synthetic: {round(ratio * 100)} pairs ({ratio} x real) from the `{source}` GAN trained "
-                     f"{steps} steps at {size}² on the same 100 frames; contaminant classes cover "
+    if data.get("synthetic"):
+        freqs = class_frequencies(data["synthetic"])["frequencies"]
+        contaminants = sum(freqs[c] for c in CLASS_NAMES[1:])
+        lines.append(f"- synthetic: {data['n_synthetic']} pairs (ratio {role['ratio']:g}) from the `{role['source']}` "
+                     f"GAN, trained {study['gan_steps']} steps of batch {study['gan_batch']} at "
+                     f"{study['resolution']}² on the same real frames; contaminant classes cover "
                      f"{100 * contaminants:.3f}% of their mask pixels")
-    lines += [
-        "",
-        "## Test metrics (plant test split, full frames)",
-        "",
-        f"mIoU **{metrics['miou']:.3f}**, pixel accuracy {metrics['pixel_accuracy']:.3f}; "
-        f"best validation mIoU {summary.get('best_val_miou', float('nan')):.3f}.",
-        "",
-        "| class | IoU |",
-        "|---|---|",
-    ]
-    for cls in CLASS_NAMES:
-        iou = metrics["iou"].get(cls) if isinstance(metrics["iou"], dict) else None
-        lines.append(f"| {cls} | {'n/a' if iou is None else f'{iou:.3f}'} |")
-    lines += [
-        "",
-        "## How it was made",
-        "",
-        "```bash",
-        f"WORK={work} STEPS={steps} RATIO={ratio} SIZE={size} bash benchmarks/study/make_demo_models.sh",
-        "```",
-        "",
-        "These are small CPU-budget models for the demo, not converged ones: the GANs saw only "
-        f"{steps} steps. The full study is benchmarks/study/reproduce.sh (benchmarks/study/README.md).",
-        "",
-    ]
+    lines += ["", "## Selection", "", f"Chosen without the test splits: {study_rule(role)}", "",
+              "## Test metrics (full frames)", ""]
+    lines += metrics_table(result["metrics"])
+    lines += ["", "## How it was made", "", "```bash", study["command"], "```", "",
+              f"It is the study's sweep cell `{role['source'] or 'real'}/ratio_{role['ratio']:g}/seed_{summary['seed']}`; "
+              "the study's RESULTS.md puts it among the other cells and seeds. A CPU-budget "
+              "model (see the GAN training length there), not a converged one.", ""]
     return "\n".join(lines)
 
 
+def study_rule(role: dict[str, Any]) -> str:
+    if role["source"] in (None, "real"):
+        return "the real-only cell of the first seed."
+    return (f"ratio {role['ratio']:g} had the highest mean validation mIoU ({role['val_miou_mean']:.3f}) among the "
+            f"{role['source']} ratios run at every seed; this is the first seed's checkpoint.")
+
+
+def ship(work: Path, out: Path) -> list[Path]:
+    selection = json.loads((work / "selection.json").read_text())
+    study = json.loads((work / "study.json").read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for role_name, demo_name in DEMO_NAMES.items():
+        role = selection["roles"].get(role_name)
+        if role is None:
+            raise SystemExit(f"error: {work / 'selection.json'} has no '{role_name}' role")
+        checkpoint = Path(role["checkpoint"])
+        tmp = out / f".{demo_name}.pt.tmp"
+        shutil.copyfile(checkpoint, tmp)
+        tmp.replace(out / f"{demo_name}.pt")
+        write_text(out / f"{demo_name}.md", card(demo_name, role, checkpoint.parent, study))
+        written += [out / f"{demo_name}.pt", out / f"{demo_name}.md"]
+        print(f"shipped {checkpoint} -> {out / demo_name}.pt (+ card)")
+    return written
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--name", required=True, choices=sorted(SOURCES))
-    parser.add_argument("--run", type=Path, required=True)
-    parser.add_argument("--eval", type=Path, required=True)
-    parser.add_argument("--work", required=True)
-    parser.add_argument("--steps", type=int, required=True)
-    parser.add_argument("--ratio", type=float, required=True)
-    parser.add_argument("--size", type=int, required=True)
-    parser.add_argument("--out", type=Path, required=True)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--work", type=Path, required=True, help="the study's WORK folder")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the .pt files and cards")
     args = parser.parse_args()
-    metrics = json.loads(args.eval.read_text())
-    write_text(args.out, card(args.name, args.run, metrics, args.work, args.steps, args.ratio, args.size))
-    print(f"wrote card: {args.out}")
+    ship(args.work, args.out)
 
 
 if __name__ == "__main__":

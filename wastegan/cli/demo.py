@@ -32,8 +32,8 @@ def demo_segmenters(models_dir: Path = MODELS_DIR) -> dict[str, str]:
         path = folder / file
         if not path.is_file():
             raise FileNotFoundError(
-                f"demo segmenter {name!r} not found at {path}; regenerate the shipped models with "
-                "benchmarks/study/make_demo_models.sh (see models/README.md)"
+                f"demo segmenter {name!r} not found at {path}; the study regenerates the shipped models "
+                "(SCALE=cpu bash benchmarks/study/reproduce.sh, see models/README.md)"
             )
         found[name] = str(path)
     found["oracle"] = "oracle"
