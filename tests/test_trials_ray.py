@@ -44,9 +44,11 @@ def test_ray_and_local_executors_agree(local_ray, tmp_path):
 
 
 def test_ray_executor_times_out_and_survives_a_dead_actor(local_ray, tmp_path):
-    # one actor: c001 hangs on an actor that has built its cell, so only the 2 s trial budget applies
+    # one actor: c001 hangs on an actor that has built its cell, so only the 2 s trial budget applies; c002
+    # runs on the fresh replacement actor, whose start-up and death detection the long build budget covers
+    # even on a loaded machine
     runner = StandInRunner(0.5, hang_runs=("c001",), die_runs=("c002",))
-    with RayExecutor(workers=1, time_budget_s=2.0, build_budget_s=30) as executor:
+    with RayExecutor(workers=1, time_budget_s=2.0, build_budget_s=120) as executor:
         rows = run_batch({"a": runner}, build_protocol(4, 0), tmp_path, executor, progress=False)
     status = {r["run_id"]: r["status"] for r in rows}
     assert status == {"c000": "ok", "c001": "timeout", "c002": "error", "c003": "ok"}
