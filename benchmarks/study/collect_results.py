@@ -161,6 +161,19 @@ def timings(work: Path) -> dict[str, float]:
     return total
 
 
+def elapsed_seconds(work: Path) -> float | None:
+    """Wall time from the start of the first recorded stage to the end of the last one (None if none)."""
+    from datetime import datetime
+
+    path = work / "timings.jsonl"
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    if not rows:
+        return None
+    ends = [datetime.fromisoformat(r["finished"]).timestamp() for r in rows]
+    starts = [e - float(r["seconds"]) for e, r in zip(ends, rows)]
+    return max(ends) - min(starts)
+
+
 def fmt_seconds(s: float | None) -> str:
     if s is None:
         return "n/a"
@@ -460,7 +473,7 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None
 
 # --- Markdown -----------------------------------------------------------------------------------------------
 
-def markdown(study, times, data, gans, seg, selection, trials, bars, found) -> str:
+def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, found) -> str:
     lines = ["# Results: the paper's evaluation on the embedded benchmark", "",
              f"Produced by `{study['command']}` (benchmarks/study/reproduce.sh) and collected by "
              "benchmarks/study/collect_results.py; machine-readable copy: [results.json](results.json).", "",
@@ -563,8 +576,12 @@ def markdown(study, times, data, gans, seg, selection, trials, bars, found) -> s
         lines.append("Not run yet.")
     lines += ["", "## Wall time per stage", "", "| stage | wall time |", "|---|---|"]
     lines += [f"| {k} | {fmt_seconds(v)} |" for k, v in times.items()]
-    lines += [f"| **total** | **{fmt_seconds(sum(times.values()))}** |", "",
-              "Times depend on the machine and its load during the run.", ""]
+    lines += [f"| **sum of stages** | **{fmt_seconds(sum(times.values()))}** |",
+              f"| **elapsed, first stage start to last stage end** | **{fmt_seconds(elapsed)}** |", "",
+              "Times depend on the machine and its load during the run. Stages of jobs run side by side overlap, "
+              "so their sum can exceed the elapsed time. A stage that found its outputs complete (frames or a "
+              "GAN carried over into the same WORK) shows only its checking time, and an invocation that was "
+              "stopped and resumed records only the part that completed.", ""]
     return "\n".join(lines)
 
 
@@ -579,13 +596,14 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     trials = read_json(work / "trials" / "summary.json")
     bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
     found = findings(study, data, gans, seg, trials, selection)
-    result = {"study": study, "timings_seconds": times, "data": data, "gans": gans, "segmentation": seg,
+    result = {"study": study, "timings_seconds": times, "elapsed_seconds": elapsed_seconds(work), "data": data,
+              "gans": gans, "segmentation": seg,
               "selection": selection, "trials": trials, "paper": {
                   "miou_gain_vs_real_points": PAPER_MIOU_GAIN_VS_REAL,
                   "miou_gain_vs_semanticgan_points": PAPER_MIOU_GAIN_VS_SEMANTICGAN, "table_i": PAPER_TABLE_I},
               "findings": found}
     write_json(docs / "results.json", result)
-    write_text(docs / "RESULTS.md", markdown(study, times, data, gans, seg, selection, trials, bars, found))
+    write_text(docs / "RESULTS.md", markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, trials, bars, found))
     print(f"wrote {docs / 'RESULTS.md'}, {docs / 'results.json'} and {figures}/", file=sys.stderr)
     return result
 
