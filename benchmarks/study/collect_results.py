@@ -603,7 +603,8 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
                   "miou_gain_vs_semanticgan_points": PAPER_MIOU_GAIN_VS_SEMANTICGAN, "table_i": PAPER_TABLE_I},
               "findings": found}
     write_json(docs / "results.json", result)
-    write_text(docs / "RESULTS.md", markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, trials, bars, found))
+    write_text(docs / "RESULTS.md",
+               markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, trials, bars, found))
     print(f"wrote {docs / 'RESULTS.md'}, {docs / 'results.json'} and {figures}/", file=sys.stderr)
     return result
 

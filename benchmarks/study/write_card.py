@@ -63,7 +63,8 @@ def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> 
               "## Test metrics (full frames)", ""]
     lines += metrics_table(result["metrics"])
     lines += ["", "## How it was made", "", "```bash", study["command"], "```", "",
-              f"It is the study's sweep cell `{role['source'] or 'real'}/ratio_{role['ratio']:g}/seed_{summary['seed']}`; "
+              f"It is the study's sweep cell `{role['source'] or 'real'}/ratio_{role['ratio']:g}/"
+              f"seed_{summary['seed']}`; "
               "the study's RESULTS.md puts it among the other cells and seeds. A CPU-budget "
               "model (see the GAN training length there), not a converged one.", ""]
     return "\n".join(lines)
