@@ -324,9 +324,11 @@ def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
                      f", but {'smaller' if g['mean_points'] < paper else 'larger'} than its value"))
         elif g["ci95_points"][1] < 0:
             agree = " — this DISAGREES with the paper's direction"
+        elif paper > 0 and g["ci95_points"][1] < paper:
+            agree = " — so this run does not reproduce the paper's gain (its value lies above the interval)"
         else:
-            agree = (" — so this run does not reproduce the paper's gain"
-                     if paper > 0 and g["ci95_points"][1] < paper else " — consistent with the paper's value")
+            agree = (" — the interval holds both zero and the paper's value, so this run neither confirms nor "
+                     "rules out the paper's gain")
     return f"{text}: {verdict}{agree}."
 
 
@@ -347,8 +349,14 @@ def describe_trials(trials: dict | None, selection: dict | None) -> list[str]:
         pairs = [(a, b) for a in roles for b in roles if paper[a] > paper[b]]  # the paper's strict orderings
         reversed_ = [(a, b) for a, b in pairs if ours[a] < ours[b]]
         tied = [(a, b) for a, b in pairs if ours[a] == ours[b]]
+        significant = {frozenset((c["a"], c["b"])) for c in trials["comparisons"]
+                       if c[metric]["p_value"] is not None and c[metric]["p_value"] < ALPHA}
         if reversed_:
             verdict = "DISAGREES with the paper: here " + ", ".join(f"{b} beats {a}" for a, b in reversed_)
+            if not any(frozenset((names[a], names[b])) in significant for a, b in reversed_):
+                verdict = ("the point estimates reverse the paper's order (" + ", ".join(
+                    f"{b} above {a}" for a, b in reversed_) + "), but no reversed pair differs significantly "
+                    "in the paired test")
         elif tied:
             verdict = "does not separate what the paper separates (" + ", ".join(
                 f"{a} vs {b}" for a, b in tied) + " tie here)"
@@ -428,6 +436,8 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None
                        f"their short side is {study['resolution']} px, and small objects shrink to a few pixels.")
     out.append(describe_gain(find_gain(seg, t, "wastegan", REAL_ONLY), "wasteGAN augmentation vs real-only "
                              "(plant test)", PAPER_MIOU_GAIN_VS_REAL))
+    out.append(describe_gain(find_gain(seg, t, "semanticgan", REAL_ONLY), "semanticGAN augmentation vs real-only "
+                             "(plant test)", None))
     out.append(describe_gain(find_gain(seg, t, "wastegan", "semanticgan"), "wasteGAN vs semanticGAN augmentation "
                              "(plant test)", PAPER_MIOU_GAIN_VS_SEMANTICGAN))
     for test in seg["tests"]:
