@@ -43,3 +43,46 @@ def test_demo_end_to_end_on_tiny_checkpoints(tmp_path):
     assert set(summary["segmenters"]) == set(DEMO_SEGMENTERS) | {"oracle"}
     assert "A_C" in (out / "summary.md").read_text()
     assert (out / "bars.png").is_file() and (out / "replay.html").stat().st_size > 100_000
+
+
+def test_demo_moves_aside_results_of_other_shipped_weights(tmp_path, monkeypatch):
+    """New shipped models must not make `make demo` fail on an old out/demo: the old folder is kept aside."""
+    import drake_systems.trials as trials
+
+    models = tmp_path / "models" / "segmenters"
+    models.mkdir(parents=True)
+    for file in DEMO_SEGMENTERS.values():
+        (models / file).write_bytes(b"new weights")
+    out = tmp_path / "demo"
+    out.mkdir()
+    old_spec = {"runner": "sorting_cell", "segmenter": str(models / "no_aug.pt"), "segmenter_sha256": "0" * 64,
+                "cell_config": None, "cell_config_sha256": None, "grasp_params": None}
+    (out / "batch.json").write_text(json.dumps({"seed": 0, "segmenters": {"no_aug": old_spec}}))
+    (out / "results.jsonl").write_text('{"old": true}\n')
+    seen = {}
+
+    def fake_run_batch(runners, plan, folder, executor, seed=0):
+        seen["folder_is_fresh"] = not (folder / "batch.json").exists()
+        folder.mkdir(parents=True, exist_ok=True)
+        return []
+
+    monkeypatch.setattr(trials, "run_batch", fake_run_batch)
+    monkeypatch.setattr(trials, "write_report", lambda rows, folder: (folder / "summary.md").write_text("table"))
+    result = CliRunner().invoke(app, ["demo", "--models", str(tmp_path / "models"), "--out", str(out),
+                                      "--no-replay", "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert seen["folder_is_fresh"]
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("demo.previous-")]
+    assert len(kept) == 1 and (kept[0] / "results.jsonl").read_text() == '{"old": true}\n'
+    assert "no_aug" in result.output and "moved it to" in result.output
+
+
+def test_changed_segmenters_names_only_recorded_names_with_other_specs(tmp_path):
+    from trials_standin import StandInRunner
+
+    from drake_systems.trials.batch import changed_segmenters
+
+    a, b = StandInRunner(0.5), StandInRunner(0.8)
+    assert changed_segmenters(tmp_path, {"a": a}) == []  # no batch yet
+    (tmp_path / "batch.json").write_text(json.dumps({"segmenters": {"a": a.describe(), "b": a.describe()}}))
+    assert changed_segmenters(tmp_path, {"a": a, "b": b, "c": b}) == ["b"]

@@ -59,6 +59,20 @@ def _check_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def changed_segmenters(out: str | Path, segmenters: dict[str, TrialRunner]) -> list[str]:
+    """Names in ``segmenters`` that ``out``'s batch recorded with another configuration (e.g. other weights);
+    run_batch refuses to mix their results."""
+    path = Path(out) / MANIFEST
+    if not path.is_file():
+        return []
+    try:
+        recorded = json.loads(path.read_text()).get("segmenters", {})
+    except json.JSONDecodeError:
+        return []  # run_batch reports the damaged file
+    return [name for name, runner in segmenters.items()
+            if name in recorded and recorded[name] != runner.describe()]
+
+
 def run_batch(
     segmenters: dict[str, TrialRunner],
     protocol: list[RunSpec],

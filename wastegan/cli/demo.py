@@ -8,6 +8,7 @@ writes the plots and one Meshcat replay. Nothing is downloaded.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -56,6 +57,7 @@ def demo(
     if protocol not in PROTOCOLS:
         raise ValueError(f"--protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
     from drake_systems.trials import CellTrialRunner, LocalExecutor, build_protocol, run_batch, write_report
+    from drake_systems.trials.batch import changed_segmenters
 
     default_runs, default_paper_only = PROTOCOLS[protocol]
     runs = default_runs if runs is None else runs
@@ -65,6 +67,12 @@ def demo(
     plan = build_protocol(runs, paper_only, seed=seed)
     print(f"demo: {len(runners)} segmenters x {len(plan)} scenes ({runs} contaminant + {paper_only} paper-only), "
           f"{workers} workers -> {out}")
+    stale = changed_segmenters(out, runners)
+    if stale:
+        # The shipped models changed since this folder was written: keep the old results, start afresh.
+        kept = out.with_name(f"{out.name}.previous-{time.strftime('%Y%m%d-%H%M%S')}")
+        out.rename(kept)
+        print(f"{out} holds results of other {', '.join(stale)} weights; moved it to {kept}")
     with LocalExecutor(workers=workers, time_budget_s=300) as executor:
         rows = run_batch(runners, plan, out, executor, seed=seed)
     write_report(rows, out)
