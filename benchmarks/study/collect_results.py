@@ -3,12 +3,13 @@
     collect_results.py select --work WORK              -> WORK/selection.json (segmenters for the robot trials)
     collect_results.py report --work WORK --docs DOCS  -> DOCS/RESULTS.md, DOCS/results.json, DOCS/figures/
 
-Selection rule (fixed before any test number is looked at): for each of wasteGAN and semanticGAN, the
-ratio > 0 with the highest mean VALIDATION mIoU over the sweep's seeds (ties: the smaller ratio); the
-robot trials use that ratio's checkpoint of the first seed, and no-aug is the real-only cell of the
-first seed. Every sentence of the findings section is derived from the measured numbers; differences
-in mIoU are paired by seed (each seed's augmented cells against the same seed's real-only cell) and
-called distinguishable from noise only when the 95% t-interval over seeds excludes zero.
+Selection rule (fixed before any test number is looked at): for each of wasteGAN and semanticGAN, among
+the ratios > 0 run at the most seeds, the one with the highest mean VALIDATION mIoU over seeds (ties: the
+smaller ratio); the robot trials use that ratio's checkpoint of the first seed, and no-aug is the
+real-only cell of the first seed. Every sentence of the findings section is derived from the measured
+numbers; differences in mIoU are paired by seed (each seed's augmented cells against the same seed's
+real-only cell) and called distinguishable from noise only when the 95% t-interval over seeds excludes
+zero.
 """
 
 from __future__ import annotations
@@ -16,15 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import sys
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy import stats as scipy_stats
 
-from wastegan.atomic import write_json, write_text
+from wastegan.atomic import copy_file, write_json, write_text
 from wastegan.classes import CLASS_NAMES
 from wastegan.data.layout import DatasetError, list_frames
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
@@ -149,24 +150,23 @@ def read_json(path: Path) -> Any:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def timing_rows(work: Path) -> list[dict[str, Any]]:
+    """The rows of WORK/timings.jsonl, one per finished stage invocation."""
+    path = work / "timings.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
 def timings(work: Path) -> dict[str, float]:
     """Seconds per stage, summed over every invocation that ran it (resumed stages add up)."""
     total: dict[str, float] = {}
-    path = work / "timings.jsonl"
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                row = json.loads(line)
-                total[row["stage"]] = total.get(row["stage"], 0.0) + float(row["seconds"])
+    for row in timing_rows(work):
+        total[row["stage"]] = total.get(row["stage"], 0.0) + float(row["seconds"])
     return total
 
 
 def elapsed_seconds(work: Path) -> float | None:
     """Wall time from the start of the first recorded stage to the end of the last one (None if none)."""
-    from datetime import datetime
-
-    path = work / "timings.jsonl"
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    rows = timing_rows(work)
     if not rows:
         return None
     ends = [datetime.fromisoformat(r["finished"]).timestamp() for r in rows]
@@ -194,10 +194,7 @@ def copy_figure(src: Path, figures: Path, name: str) -> str | None:
     """Copy ``src`` to figures/name; returns the link relative to RESULTS.md (None when absent)."""
     if not src.is_file():
         return None
-    figures.mkdir(parents=True, exist_ok=True)
-    tmp = figures / f".{name}.tmp"
-    shutil.copyfile(src, tmp)
-    tmp.replace(figures / name)
+    copy_file(src, figures / name)
     return f"figures/{name}"
 
 
@@ -351,12 +348,12 @@ def describe_trials(trials: dict | None, selection: dict | None) -> list[str]:
         tied = [(a, b) for a, b in pairs if ours[a] == ours[b]]
         significant = {frozenset((c["a"], c["b"])) for c in trials["comparisons"]
                        if c[metric]["p_value"] is not None and c[metric]["p_value"] < ALPHA}
-        if reversed_:
+        if reversed_ and any(frozenset((names[a], names[b])) in significant for a, b in reversed_):
             verdict = "DISAGREES with the paper: here " + ", ".join(f"{b} beats {a}" for a, b in reversed_)
-            if not any(frozenset((names[a], names[b])) in significant for a, b in reversed_):
-                verdict = ("the point estimates reverse the paper's order (" + ", ".join(
-                    f"{b} above {a}" for a, b in reversed_) + "), but no reversed pair differs significantly "
-                    "in the paired test")
+        elif reversed_:
+            verdict = ("the point estimates reverse the paper's order (" + ", ".join(
+                f"{b} above {a}" for a, b in reversed_) + "), but no reversed pair differs significantly "
+                "in the paired test")
         elif tied:
             verdict = "does not separate what the paper separates (" + ", ".join(
                 f"{a} vs {b}" for a, b in tied) + " tie here)"

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
-from wastegan.atomic import write_text
+from wastegan.atomic import copy_file, write_text
 from wastegan.classes import CLASS_NAMES
 from wastegan.data.stats import class_frequencies
 
@@ -87,9 +86,7 @@ def ship(work: Path, out: Path) -> list[Path]:
         if role is None:
             raise SystemExit(f"error: {work / 'selection.json'} has no '{role_name}' role")
         checkpoint = Path(role["checkpoint"])
-        tmp = out / f".{demo_name}.pt.tmp"
-        shutil.copyfile(checkpoint, tmp)
-        tmp.replace(out / f"{demo_name}.pt")
+        copy_file(checkpoint, out / f"{demo_name}.pt")
         write_text(out / f"{demo_name}.md", card(demo_name, role, checkpoint.parent, study))
         written += [out / f"{demo_name}.pt", out / f"{demo_name}.md"]
         print(f"shipped {checkpoint} -> {out / demo_name}.pt (+ card)")

@@ -30,6 +30,11 @@ RESULTS = "results.jsonl"
 THUMBNAILS = "trials"
 
 
+def _conflicts(recorded: dict[str, Any], specs: dict[str, Any]) -> list[str]:
+    """Names in ``specs`` recorded with another spec."""
+    return [name for name, spec in specs.items() if name in recorded and recorded[name] != spec]
+
+
 def _check_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
     """Merge ``manifest`` into an existing one, refusing changes that would mix incomparable results."""
     path = out / MANIFEST
@@ -44,13 +49,11 @@ def _check_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
             f"{path}: this folder holds a batch with protocol seed {old.get('seed')}, not {manifest['seed']}; "
             "use another --out or the same --seed"
         )
-    for name, spec in manifest["segmenters"].items():
-        previous = old.get("segmenters", {}).get(name)
-        if previous is not None and previous != spec:
-            raise ValueError(
-                f"{path}: segmenter {name!r} was run as {previous}, now {spec}; "
-                "give the new configuration another name or use another --out"
-            )
+    for name in _conflicts(old.get("segmenters", {}), manifest["segmenters"]):
+        raise ValueError(
+            f"{path}: segmenter {name!r} was run as {old['segmenters'][name]}, now {manifest['segmenters'][name]}; "
+            "give the new configuration another name or use another --out"
+        )
     merged = dict(old)
     merged.update({k: v for k, v in manifest.items() if k != "segmenters"})
     merged["segmenters"] = {**old.get("segmenters", {}), **manifest["segmenters"]}
@@ -69,8 +72,7 @@ def changed_segmenters(out: str | Path, segmenters: dict[str, TrialRunner]) -> l
         recorded = json.loads(path.read_text()).get("segmenters", {})
     except json.JSONDecodeError:
         return []  # run_batch reports the damaged file
-    return [name for name, runner in segmenters.items()
-            if name in recorded and recorded[name] != runner.describe()]
+    return _conflicts(recorded, {name: runner.describe() for name, runner in segmenters.items()})
 
 
 def run_batch(
