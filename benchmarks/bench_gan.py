@@ -1,17 +1,19 @@
 """Speed of WasteGAN generation and training on this machine's CPU cores.
 
-    .venv/bin/python benchmarks/bench_gan.py [--threads 2] [--batch 8] [--repeats 5] [--presets all|main]
+    .venv/bin/python benchmarks/bench_gan.py [--threads 1,2] [--batch 8] [--repeats 5] [--presets cpu|main|all]
                                              [--train-steps 3] [--json OUT.json]
 
 Measured in one run:
 - the machine's matmul throughput (2048^2 fp32 matmul, median) = the practical FLOP/s limit;
-- generator time per sample at 128^2 and 256^2 (batch 8, torch.inference_mode, median of repeats),
-  beside its FLOPs per sample (torch.utils.flop_counter.FlopCounterMode), for the wastegan (GenXL)
-  and semanticgan (StyleGAN2) presets at their default widths; ratios to the paper's anchor
-  (0.12 s/sample for wasteGAN on an RTX 4090) and to the FLOP limit (FLOPs / matmul FLOP/s);
+- generator time per sample at 64^2, 128^2 and 256^2 (batch 8, torch.inference_mode, median of
+  repeats, on the largest thread count), beside its FLOPs per sample (torch.utils.flop_counter), for the
+  wastegan (GenXL) and semanticgan (StyleGAN2) presets at their default widths and for wastegan_cpu at its
+  CPU widths; ratios to the paper's anchor (0.12 s/sample for wasteGAN on an RTX 4090) and to the FLOP
+  limit (FLOPs / matmul FLOP/s); the 256^2 aim is 0.06 s/sample;
 - the same 256^2 generator with StyleGAN2's literal grouped per-sample-weight convolution, to show
   what modulating activations instead buys;
-- one training step (D_rgb + D_seg, then G) per preset at 128^2, batch 8, on a synthetic dataset.
+- one training step (D_rgb + D_seg, then G) per preset at its own patch size (the *_cpu presets at 64^2,
+  the paper presets at 128^2), batch 8, on a synthetic dataset, at every thread count of --threads.
 
 Wall-clock figures depend on the machine and on other processes competing for its cores at the
 time of the run; process CPU time is printed beside them.
@@ -89,7 +91,7 @@ def grouped_modulated_conv(self, x, w):
 
 
 def generator_figures(preset: str, resolution: int, batch: int, repeats: int, flops_limit: float) -> dict:
-    cfg = load_preset(preset, {"model": {"resolution": resolution}})
+    cfg = load_preset(preset, {"model": {"resolution": resolution, "scale": max(resolution, 160)}})
     torch.manual_seed(0)
     g = build_generator(cfg.model).eval()
     z = torch.randn(batch, cfg.model.d_latent)
@@ -109,7 +111,7 @@ def generator_figures(preset: str, resolution: int, batch: int, repeats: int, fl
 
 
 def grouped_figures(resolution: int, batch: int, repeats: int) -> dict:
-    cfg = load_preset("wastegan", {"model": {"resolution": resolution}})
+    cfg = load_preset("wastegan", {"model": {"resolution": resolution, "scale": max(resolution, 160)}})
     torch.manual_seed(0)
     g = build_generator(cfg.model).eval()
     z = torch.randn(batch, cfg.model.d_latent)
@@ -149,41 +151,55 @@ def synthetic_dataset(root: Path, n: int = 8) -> Path:
     return root
 
 
-def train_figures(presets: list[str], batch: int, steps: int, root: Path, out: Path) -> list[dict]:
+def train_figures(presets: list[str], batch: int, steps: int, root: Path, out: Path, threads: int) -> list[dict]:
     rows = []
     for name in presets:
-        cfg = load_preset(name, {"model": {"resolution": 128}, "train": {"batch_size": batch}})
-        trainer = GanTrainer(cfg, root, out / name, seed=0, progress=False)
+        # The paper presets at 128² (their CPU default); the CPU presets at their own 64².
+        override = {} if name.endswith("_cpu") else {"resolution": 128}
+        cfg = load_preset(name, {"model": override, "train": {"batch_size": batch, "metrics_every": 0}})
+        trainer = GanTrainer(cfg, root, out / f"{name}_{threads}", seed=0, progress=False,
+                             unlabeled_root=root if cfg.loss.seg_stop_image_grad else None)
         wall, cpu = timed(trainer.train_step, steps, warmup=1)
-        rows.append({"preset": name, "resolution": 128, "batch": batch, "s_per_step": wall, "cpu_s_per_step": cpu,
-                     "perceptual_backbone": trainer.perceptual_backbone})
-        print(f"  train {name}: {wall:.2f} s/step", file=sys.stderr)
+        rows.append({"preset": name, "resolution": cfg.model.resolution, "batch": batch, "threads": threads,
+                     "s_per_step": wall, "cpu_s_per_step": cpu, "perceptual_backbone": trainer.perceptual_backbone})
+        print(f"  train {name} ({threads} threads): {wall:.3f} s/step", file=sys.stderr)
     return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", default="1,2", help="comma list of torch thread counts for the training steps")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--presets", default="all", help="'all' (every preset but tiny) or 'main' (wastegan, semanticgan)")
+    ap.add_argument("--presets", default="cpu",
+                    help="'cpu' (the *_cpu presets and the paper's wastegan, semanticgan), "
+                         "'main' (wastegan_cpu, semanticgan_cpu) or 'all' (every preset but tiny)")
     ap.add_argument("--train-steps", type=int, default=3)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    thread_counts = [int(t) for t in args.threads.split(",")]
+    torch.set_num_threads(max(thread_counts))
     allocator = reuse_freed_memory()
     limit = matmul_flops_per_s(args.repeats)
-    print(f"matmul: {limit / 1e9:.0f} GFLOP/s on {args.threads} threads", file=sys.stderr)
+    print(f"matmul: {limit / 1e9:.0f} GFLOP/s on {max(thread_counts)} threads", file=sys.stderr)
     gen = []
-    for res in (128, 256):
-        for preset in ("wastegan", "semanticgan"):
+    for res in (64, 128, 256):
+        for preset in ("wastegan", "semanticgan", "wastegan_cpu"):
             gen.append(generator_figures(preset, res, args.batch, args.repeats, limit))
             print(f"  generate {preset} {res}: {gen[-1]['s_per_sample'] * 1000:.1f} ms/sample", file=sys.stderr)
     grouped = grouped_figures(256, args.batch, max(2, args.repeats // 2))
-    presets = ["wastegan", "semanticgan"] if args.presets == "main" else [p for p in preset_names() if p != "tiny"]
+    if args.presets == "main":
+        presets = ["wastegan_cpu", "semanticgan_cpu"]
+    elif args.presets == "cpu":
+        presets = [p for p in preset_names() if p.endswith("_cpu")] + ["wastegan", "semanticgan"]
+    else:
+        presets = [p for p in preset_names() if p != "tiny"]
+    train = []
     with tempfile.TemporaryDirectory() as tmp:
         root = synthetic_dataset(Path(tmp) / "data")
-        train = train_figures(presets, args.batch, args.train_steps, root, Path(tmp) / "runs")
+        for threads in thread_counts:
+            torch.set_num_threads(threads)
+            train += train_figures(presets, args.batch, args.train_steps, root, Path(tmp) / "runs", threads)
     fast256 = next(r for r in gen if r["preset"] == "wastegan" and r["resolution"] == 256)
     result = {
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "threads": args.threads,
@@ -196,7 +212,7 @@ def main() -> None:
         "grouped_weights_256": {**grouped, "speedup_of_activation_modulation": grouped["s_per_sample"]
                                 / fast256["s_per_sample"]},
         "meets_target_256": fast256["s_per_sample"] <= TARGET_S, "meets_aim_256": fast256["s_per_sample"] <= AIM_S,
-        "training_128": train,
+        "training": train,
     }
     print(json.dumps(result, indent=2))
     print("\n| preset | res | s/sample | CPU s/sample | GFLOP/sample | GFLOP/s | limit s | ×limit | ×paper 0.12 s |")
@@ -211,10 +227,11 @@ def main() -> None:
     print(f"\nactivation modulation vs grouped weights at 256²: {g['speedup_of_activation_modulation']:.1f}× faster; "
           f"256² target ≤ {TARGET_S} s: {'met' if result['meets_target_256'] else 'NOT met'}, "
           f"aim ≤ {AIM_S} s: {'met' if result['meets_aim_256'] else 'NOT met'}")
-    print(f"\n| preset (train, 128², batch {args.batch}) | s/step | CPU s/step | L_p backbone |")
-    print("|---|---|---|---|")
+    print(f"\n| preset (train, batch {args.batch}) | patch | threads | s/step | CPU s/step | L_p backbone |")
+    print("|---|---|---|---|---|---|")
     for r in train:
-        print(f"| {r['preset']} | {r['s_per_step']:.2f} | {r['cpu_s_per_step']:.2f} | {r['perceptual_backbone']} |")
+        print(f"| {r['preset']} | {r['resolution']}² | {r['threads']} | {r['s_per_step']:.3f} | "
+              f"{r['cpu_s_per_step']:.3f} | {r['perceptual_backbone']} |")
     print(f"\n({result['note']}; matmul {limit / 1e9:.0f} GFLOP/s measured now)")
     if args.json:
         from wastegan.atomic import write_json

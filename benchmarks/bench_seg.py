@@ -1,12 +1,13 @@
-"""Segmenter speed on the CPU: training seconds per epoch and inference ms per 640x480 frame.
+"""Segmenter speed on the CPU: training seconds per epoch and inference ms per camera frame.
 
 Per model (the paper's eight head x encoder combinations, or a subset given with --models):
-- training: the real training loop (``train_segmenter``, default recipe: batch 16, AdamW + OneCycle,
-  class-weighted CE, augmentation on) over 100 frames at 128²; the last epoch's wall time is reported
-  (epoch 1 also decodes and caches the frames);
-- inference: ``Segmenter.predict`` on one 640x480 frame (short side resized to 128, logits back to
-  640x480), median of --runs calls after 2 warm-up calls; frames/s and its ratio to the robot loop's
-  5 frames/s target (the target applies to the default model, DeepLabV3Plus + MobileNetV3-Large).
+- training: the real training loop (``train_segmenter``, the default recipe: scale 160, 64² patches,
+  8 patches per frame per epoch, batch 16, AdamW + OneCycle, class-weighted CE, augmentation on) over
+  100 frames; the last epoch's wall time is reported (epoch 1 also decodes and caches the frames);
+- inference: ``Segmenter.predict`` on one 320x240 frame (the cell camera's; short side resized to the
+  scale, logits back to 320x240) and on one 640x480 frame (a plant frame), median of --runs calls after 2
+  warm-up calls, at the default scale and at the former convention's (64: the frame shrunk to 85x64),
+  with the ratio of the two; the 320x240 figure is checked against the 40 ms target for the default model.
 
 The frames are toy images (coloured shapes on a textured belt, ``wastegan.seg.toy``), not rendered
 or real data: speed does not depend on content. Numbers depend on the machine's load at run time:
@@ -37,14 +38,29 @@ from wastegan.seg.toy import toy_frame, write_toy_dataset
 from wastegan.seg.train import load_preset, train_segmenter
 
 TARGET_FPS = 5.0
+TARGET_CAMERA_MS = 40.0  # per 320x240 camera frame, default model, default scale
+FORMER_SCALE = 64        # the former convention: short side = the 64² GAN's resolution
 DEFAULT_MODEL = ("DeepLabV3Plus", "tu-mobilenetv3_large_100")
+
+
+def median_ms(seg: Segmenter, frame: np.ndarray, runs: int) -> tuple[float, float]:
+    """(wall, CPU) median milliseconds of seg.predict(frame) after two warm-up calls."""
+    for _ in range(2):
+        seg.predict(frame)
+    times, cpu_times = [], []
+    for _ in range(runs):
+        t0, c0 = time.perf_counter(), time.process_time()
+        seg.predict(frame)
+        times.append(time.perf_counter() - t0)
+        cpu_times.append(time.process_time() - c0)
+    return 1000.0 * statistics.median(times), 1000.0 * statistics.median(cpu_times)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--models", nargs="*", help="ARCH:ENCODER pairs (default: the paper's eight)")
     parser.add_argument("--frames", type=int, default=100, help="training frames (default 100)")
-    parser.add_argument("--image-size", type=int, default=128)
+    parser.add_argument("--scale", type=int, default=None, help="override the default preset's scale")
     parser.add_argument("--epochs", type=int, default=2, help="epochs to run; the last one is timed")
     parser.add_argument("--runs", type=int, default=10, help="timed inference calls per model")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (the machine has 2 cores)")
@@ -55,43 +71,47 @@ def main(argv: list[str] | None = None) -> int:
     models = [tuple(m.split(":", 1)) for m in args.models] if args.models else list(PAPER_MODELS)
     rng = np.random.default_rng(0)
     frame, _ = toy_frame(rng, 640, 480, objects=6)
+    camera_frame, _ = toy_frame(rng, 320, 240, objects=4)
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_seg_") as tmp:
         data = write_toy_dataset(Path(tmp) / "toy", {"train": args.frames}, width=640, height=480, objects=6)
         for arch, encoder in models:
-            cfg = load_preset("default", arch=arch, encoder=encoder, image_size=args.image_size, epochs=args.epochs)
+            cfg = load_preset("default", arch=arch, encoder=encoder, scale=args.scale, epochs=args.epochs)
             run = Path(tmp) / model_slug(arch, encoder)
             summary = train_segmenter(cfg, data, run, progress=False)
             history = json.loads((run / "history.json").read_text())
             epoch_s = history[-1]["seconds"]
             seg = Segmenter.load(run / "best.pt")
             params = sum(p.numel() for p in seg.model.parameters())
-            for _ in range(2):
-                seg.predict(frame)
-            times, cpu_times = [], []
-            for _ in range(args.runs):
-                t0, c0 = time.perf_counter(), time.process_time()
-                labels, logits = seg.predict(frame)
-                times.append(time.perf_counter() - t0)
-                cpu_times.append(time.process_time() - c0)
+            ms, cpu_ms = median_ms(seg, frame, args.runs)
+            cam_ms, cam_cpu_ms = median_ms(seg, camera_frame, args.runs)
+            labels, logits = seg.predict(frame)
             assert labels.shape == (480, 640) and logits.shape == (5, 480, 640)
-            ms = 1000.0 * statistics.median(times)
+            seg.scale = FORMER_SCALE  # the same network run at the former convention's scale
+            former_cam_ms, _ = median_ms(seg, camera_frame, args.runs)
             row = {"model": model_slug(arch, encoder), "arch": cfg.arch, "encoder": cfg.encoder,
                    "params_m": params / 1e6, "train_s_per_epoch": epoch_s,
-                   "train_s_per_batch": epoch_s / -(-args.frames // cfg.batch_size),
-                   "infer_ms_640x480": ms, "infer_ms_min": 1000.0 * min(times), "fps": 1000.0 / ms,
+                   "train_s_per_batch": epoch_s / -(-args.frames * cfg.crops_per_frame // cfg.batch_size),
+                   "infer_ms_320x240": cam_ms, "infer_cpu_ms_320x240": cam_cpu_ms,
+                   "infer_ms_320x240_former_scale": former_cam_ms,
+                   "ratio_to_former_scale": cam_ms / former_cam_ms,
+                   "infer_ms_640x480": ms, "fps": 1000.0 / ms,
                    # CPU time summed over threads: less sensitive to other processes than wall time.
-                   "infer_cpu_ms_640x480": 1000.0 * statistics.median(cpu_times),
+                   "infer_cpu_ms_640x480": cpu_ms,
                    "fps_ratio_to_target": (1000.0 / ms) / TARGET_FPS,
+                   "meets_camera_target": cam_ms <= TARGET_CAMERA_MS,
                    "default_model": (cfg.arch, cfg.encoder) == DEFAULT_MODEL,
                    "train_seconds_total": summary["train_seconds"]}
             rows.append(row)
-            print(f"{row['model']:<40} {epoch_s:7.2f} s/epoch  {ms:7.1f} ms/frame  {row['fps']:5.2f} fps "
-                  f"({row['fps_ratio_to_target']:.2f}x the {TARGET_FPS:g} fps target)", flush=True)
+            print(f"{row['model']:<40} {epoch_s:7.2f} s/epoch  {cam_ms:6.1f} ms/320x240 (scale {cfg.scale}; "
+                  f"{former_cam_ms:.1f} at scale {FORMER_SCALE}, x{row['ratio_to_former_scale']:.2f})  "
+                  f"{ms:6.1f} ms/640x480", flush=True)
 
     result = {
         "benchmark": "segmenter training s/epoch and inference ms per 640x480 frame (CPU)",
-        "frames": args.frames, "image_size": args.image_size, "batch_size": 16, "threads": args.threads,
+        "frames": args.frames, "scale": cfg.scale, "crop": cfg.crop, "crops_per_frame": cfg.crops_per_frame,
+        "former_scale": FORMER_SCALE, "batch_size": cfg.batch_size, "threads": args.threads,
+        "target_ms_320x240_default_model": TARGET_CAMERA_MS,
         "epochs_run": args.epochs, "timed_epoch": args.epochs, "inference_runs": args.runs,
         "target_fps_default_model": TARGET_FPS, "data": "toy frames (wastegan.seg.toy), 640x480",
         "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "torch": torch.__version__},
@@ -99,22 +119,28 @@ def main(argv: list[str] | None = None) -> int:
         "models": rows,
     }
     lines = [
-        f"# Segmenter speed ({args.threads} CPU threads; {args.frames} toy frames at {args.image_size}², batch 16)",
-        "", "Numbers depend on machine load at run time. Inference: one 640x480 frame through Segmenter.predict "
-        f"(median of {args.runs}). Target: {TARGET_FPS:g} frames/s for the default model.", "",
-        "| model | params (M) | train s/epoch | infer ms/frame (wall) | infer CPU ms/frame | fps | fps / target |",
-        "|---|---|---|---|---|---|---|",
+        f"# Segmenter speed ({args.threads} CPU threads; {args.frames} toy frames at scale {cfg.scale}, "
+        f"{cfg.crop}² patches x {cfg.crops_per_frame} per frame, batch {cfg.batch_size})",
+        "", "Numbers depend on machine load at run time. Inference: one frame through Segmenter.predict "
+        f"(median of {args.runs}); 'former' = the same network at scale {FORMER_SCALE} (the frame shrunk to "
+        f"85x64). Target: {TARGET_CAMERA_MS:g} ms per 320x240 camera frame for the default model.", "",
+        "| model | params (M) | train s/epoch | ms / 320x240 | CPU ms / 320x240 | ms / 320x240 former | ratio | "
+        "ms / 640x480 |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         star = " (default)" if r["default_model"] else ""
         lines.append(f"| {r['model']}{star} | {r['params_m']:.1f} | {r['train_s_per_epoch']:.2f} | "
-                     f"{r['infer_ms_640x480']:.1f} | {r['infer_cpu_ms_640x480']:.1f} | {r['fps']:.2f} | "
-                     f"{r['fps_ratio_to_target']:.2f} |")
+                     f"{r['infer_ms_320x240']:.1f} | {r['infer_cpu_ms_320x240']:.1f} | "
+                     f"{r['infer_ms_320x240_former_scale']:.1f} | {r['ratio_to_former_scale']:.2f} | "
+                     f"{r['infer_ms_640x480']:.1f} |")
     default = [r for r in rows if r["default_model"]]
     if default:
         d = default[0]
-        verdict = "meets" if d["fps"] >= TARGET_FPS else "misses"
-        lines += ["", f"Default model: {d['fps']:.2f} fps = {d['fps_ratio_to_target']:.2f}x the target ({verdict} it)."]
+        verdict = "meets" if d["meets_camera_target"] else "misses"
+        lines += ["", f"Default model: {d['infer_ms_320x240']:.1f} ms per 320x240 frame at scale {cfg.scale} "
+                      f"({verdict} the {TARGET_CAMERA_MS:g} ms target), {d['ratio_to_former_scale']:.2f}x the "
+                      f"former scale-{FORMER_SCALE} time."]
         print(lines[-1])
     write_json(args.out / "bench_seg.json", result)
     write_text(args.out / "bench_seg.md", "\n".join(lines) + "\n")

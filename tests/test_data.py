@@ -88,7 +88,7 @@ def test_check_and_loader_reject_bad_data(toy_dataset, kind):
     assert offending.name in result.output
     split = "val" if kind == "empty split" else "train"
     with pytest.raises(DatasetError, match=str(offending.name)):
-        ds = SegmentationDataset(toy_dataset, split, image_size=32, mode="full", cache=False)
+        ds = SegmentationDataset(toy_dataset, split, scale=32, mode="full", cache=False)
         for i in range(len(ds)):
             ds[i]
 
@@ -99,11 +99,11 @@ def test_missing_split_is_an_error(toy_dataset):
 
 
 def test_loader_scale_convention_and_crops(toy_dataset):
-    full = SegmentationDataset(toy_dataset, "train", image_size=24, mode="full")
+    full = SegmentationDataset(toy_dataset, "train", scale=24, mode="full")
     item = full[0]
     assert item["image"].shape == (3, 24, 32) and item["mask"].shape == (24, 32)
     assert item["image"].dtype == torch.float32 and 0 <= item["image"].min() and item["image"].max() <= 1
-    crop = SegmentationDataset(toy_dataset, "train", image_size=24, mode="random_crop")
+    crop = SegmentationDataset(toy_dataset, "train", scale=24, mode="random_crop")
     torch.manual_seed(1)
     a = crop[0]
     torch.manual_seed(1)

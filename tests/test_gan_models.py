@@ -5,6 +5,7 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.classes import NUM_CLASSES
+from wastegan.config import to_dict
 from wastegan.gan.config import load_preset, preset_names
 from wastegan.gan.discriminator import minibatch_stddev
 from wastegan.gan.generator import Generator, build_generator
@@ -15,7 +16,8 @@ from wastegan.gan.train import build_discriminators
 torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
 
 EXPECTED_PRESETS = {"wastegan", "semanticgan", "no_genxl", "no_slog", "k1", "alpha05", "alpha1", "no_lq",
-                    "no_limc", "tiny"}
+                    "no_limc", "tiny", "wastegan_cpu", "semanticgan_cpu", "no_limc_cpu", "no_genxl_cpu",
+                    "no_guard_cpu"}
 
 
 def test_all_presets_exist_and_semanticgan_matches_the_paper_baseline():
@@ -46,7 +48,8 @@ def test_unknown_preset_key_and_name_are_clear_errors(tmp_path):
 def test_every_preset_builds_and_has_the_right_shapes(name):
     cfg = load_preset(name)
     if name != "tiny":  # big presets: the same code at a small resolution keeps the test fast
-        cfg = load_preset(name, {"model": {"resolution": 16}})
+        small = 16 if cfg.model.d_seg_kind == "resnet" else 2 ** (2 + cfg.model.d_seg_scales)  # 8² patches last
+        cfg = load_preset(name, {"model": {"resolution": small}})
     torch.manual_seed(0)
     g = build_generator(cfg.model)
     d_rgb, d_seg = build_discriminators(cfg)
@@ -57,9 +60,62 @@ def test_every_preset_builds_and_has_the_right_shapes(name):
     scores = d_rgb(rgb)
     assert scores.shape == (b,)
     seg_scores, feats = d_seg(torch.cat([rgb, torch.softmax(logits, 1)], 1), return_features=True)
-    assert seg_scores.shape == (b,) and feats[-1].shape[-1] == 4
+    if cfg.model.d_seg_kind == "multiscale_patch":  # one score per patch of every scale
+        patches = sum((r // 2 ** i // 8) ** 2 for i in range(cfg.model.d_seg_scales))
+        assert seg_scores.shape == (b, patches) and len(feats) == 3 * cfg.model.d_seg_scales
+    else:
+        assert seg_scores.shape == (b,) and feats[-1].shape[-1] == 4
     per_block = cfg.model.layers_per_block
     assert all(len(block.layers) == per_block for block in g.synthesis.blocks[1:])
+
+
+def test_cpu_presets_cut_patches_at_the_segmenters_scale_and_differ_only_where_named():
+    w, s, guard_off = load_preset("wastegan_cpu"), load_preset("semanticgan_cpu"), load_preset("no_guard_cpu")
+    for cfg in (w, s, guard_off, load_preset("no_limc_cpu"), load_preset("no_genxl_cpu")):
+        assert (cfg.model.scale, cfg.model.resolution, cfg.train.metrics_every) == (160, 64, 250)
+    assert w.loss.collapse_guard and w.loss.clamp_images and not guard_off.loss.collapse_guard
+    assert (w.loss.adversarial, w.model.d_seg_kind) == ("cadv", "resnet")
+    assert (s.loss.adversarial, s.model.d_seg_kind) == ("nonsaturating", "multiscale_patch")
+    assert s.loss.seg_stop_image_grad and s.loss.imc_weight == 0 and not s.loss.collapse_guard
+    assert load_preset("no_limc_cpu").loss.imc_weight == 0 and load_preset("no_genxl_cpu").model.layers_per_block == 2
+    # the paper presets keep the guard off; every field of ablation differs from wastegan_cpu only as named
+    assert not load_preset("wastegan").loss.collapse_guard
+    assert to_dict(guard_off)["model"] == to_dict(w)["model"] and to_dict(guard_off)["train"] == to_dict(w)["train"]
+    assert {k for k, v in to_dict(guard_off)["loss"].items() if to_dict(w)["loss"][k] != v} == {"collapse_guard"}
+
+
+def test_scale_and_new_options_are_validated(tmp_path):
+    with pytest.raises(ValueError, match="model.resolution .*model.scale=32"):
+        load_preset("tiny", {"model": {"resolution": 64, "scale": 32}})
+    assert load_preset("tiny", {"model": {"resolution": 32, "scale": 32}}).model.scale == 32
+    for section, key, value in (("model", "d_seg_kind", "pix2pix"), ("loss", "adversarial", "wasserstein"),
+                                ("loss", "r1_on", "all"), ("loss", "r1_every", 0), ("loss", "share_ema", 1.0)):
+        with pytest.raises(ValueError, match=key):
+            load_preset("tiny", {section: {key: value}})
+
+
+def test_a_checkpoint_config_without_scale_takes_its_resolution_as_scale():
+    from wastegan.gan.config import config_from_dict
+
+    data = to_dict(load_preset("tiny"))
+    del data["model"]["scale"]
+    cfg = config_from_dict(data)
+    assert cfg.model.scale == cfg.model.resolution == 32
+    data["model"]["scale"] = 96
+    assert config_from_dict(data).model.scale == 96
+
+
+def test_multiscale_patch_discriminator_scores_every_patch_of_every_scale():
+    from wastegan.gan.discriminator import MultiScalePatchDiscriminator
+
+    d = MultiScalePatchDiscriminator(32, 8, width=8, scales=2)
+    scores, feats = d(torch.randn(3, 8, 32, 32), return_features=True)
+    assert scores.shape == (3, 16 + 4) and [f.shape[-1] for f in feats] == [16, 8, 4, 8, 4, 2]
+    assert d(torch.randn(1, 8, 32, 32)).shape == (1, 20)
+    with pytest.raises(ValueError, match="expects"):
+        d(torch.randn(1, 8, 16, 16))
+    with pytest.raises(ValueError, match="needs resolution >= 16"):
+        MultiScalePatchDiscriminator(8, 8, scales=2)
 
 
 def test_wastegan_preset_at_its_native_resolution():

@@ -93,7 +93,8 @@ def test_cli_kid_of_a_gan_checkpoint_and_of_a_real_reference(tiny_study, tmp_pat
     assert res.exit_code == 0, res.output
     gan = json.loads((tmp_path / "gan.json").read_text())
     assert np.isfinite(gan["kid"]) and gan["kid_std"] >= 0
-    assert (gan["n_real"], gan["n_fake"], gan["resolution"]) == (8, 8, 32)
+    assert (gan["n_real"], gan["n_fake"], gan["scale"], gan["crop"]) == (8, 8, 160, 32)  # the GAN's (tiny)
+    assert "resolution" not in gan and (gan["features"]["scale"], gan["features"]["crop"]) == (32, 32)
     assert gan["fake"]["kind"] == "gan_checkpoint" and gan["fake"]["step"] == 2
     assert gan["features"]["arch"] == "Unet" and gan["features"]["feature_dim"] > 0
     assert "encoder" in gan["features"]["network"] and gan["features"]["trained_on"]["real"] == str(root)
@@ -103,12 +104,17 @@ def test_cli_kid_of_a_gan_checkpoint_and_of_a_real_reference(tiny_study, tmp_pat
     again = runner.invoke(app, [*args, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "again.json")])
     assert again.exit_code == 0 and json.loads((tmp_path / "again.json").read_text())["kid"] == gan["kid"]
 
-    # real train frames against the real test frames: a dataset source, at an explicit resolution
-    res = runner.invoke(app, [*args, "--synthetic", str(root), "--resolution", "32", "--out",
+    # real train frames against the real test frames: a dataset source, at an explicit scale and crop
+    res = runner.invoke(app, [*args, "--synthetic", str(root), "--scale", "32", "--crop", "24", "--out",
                               str(tmp_path / "ref.json")])
     assert res.exit_code == 0, res.output
     ref = json.loads((tmp_path / "ref.json").read_text())
     assert ref["fake"]["kind"] == "dataset" and ref["fake"]["split"] == "train" and np.isfinite(ref["kid"])
+    assert (ref["scale"], ref["crop"]) == (32, 24)
+    # a set of whole frames without --scale / --crop: the feature segmenter's
+    res = runner.invoke(app, [*args, "--synthetic", str(root), "--out", str(tmp_path / "seg_scale.json")])
+    assert res.exit_code == 0, res.output
+    assert [json.loads((tmp_path / "seg_scale.json").read_text())[k] for k in ("scale", "crop")] == [32, 32]
 
 
 def test_cli_needs_exactly_one_source(tiny_study, tmp_path):

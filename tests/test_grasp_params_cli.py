@@ -118,7 +118,7 @@ def test_predict_with_a_segmenter_checkpoint(tmp_path):
     arch, encoder = "DeepLabV3Plus", "tu-mobilenetv3_small_050"
     model = build_model(arch, encoder, len(CLASS_NAMES))
     ckpt = tmp_path / "best.pt"
-    torch.save(make_checkpoint(model.state_dict(), arch=arch, encoder=encoder, classes=CLASS_NAMES, image_size=32,
+    torch.save(make_checkpoint(model.state_dict(), arch=arch, encoder=encoder, classes=CLASS_NAMES, scale=32, crop=32,
                                output_stride=output_stride(model)), ckpt)
     frame, root, _ = _scene(tmp_path)
     out = tmp_path / "overlay.png"

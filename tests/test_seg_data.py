@@ -69,7 +69,8 @@ def test_class_weight_formulas():
 
 def test_build_training_data_counts_and_weights(tmp_path):
     real = write_toy_dataset(tmp_path / "real", {"train": 8})
-    syn = write_toy_dataset(tmp_path / "syn", {"train": 12}, seed=1, width=32, height=32, meta={"resolution": 32})
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 12}, seed=1, width=32, height=32,
+                            meta={"scale": 32, "crop": 32})
     data = build_training_data(real, 32, syn, ratio=2.5, seed=0)
     assert (data.n_real, data.n_synthetic, data.synthetic_unique, data.with_replacement) == (8, 20, 12, True)
     assert len(data.dataset) == 28
@@ -81,22 +82,47 @@ def test_build_training_data_counts_and_weights(tmp_path):
     assert len(real_only.dataset) == 8 and real_only.n_synthetic == 0
 
 
-def test_synthetic_set_at_another_resolution_is_refused(tmp_path):
-    syn = write_toy_dataset(tmp_path / "syn", {"train": 2}, width=64, height=64, meta={"resolution": 64})
-    with pytest.raises(DatasetError, match="generated at 64x64.*image_size 32"):
-        check_synthetic_compatible(syn, 32)
-    check_synthetic_compatible(syn, 64)
-    nested = write_toy_dataset(tmp_path / "nested", {"train": 2}, width=48, height=48,
-                               meta={"generator": {"resolution": 48}})
-    with pytest.raises(DatasetError, match="48x48"):
-        check_synthetic_compatible(nested, 32)
+def test_build_training_data_repeats_every_frame_and_pair_crops_per_frame_times(tmp_path):
+    real = write_toy_dataset(tmp_path / "real", {"train": 8})
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 12}, seed=1, width=32, height=32,
+                            meta={"scale": 32, "crop": 32})
+    data = build_training_data(real, 32, syn, ratio=2.5, seed=0, crop=16, crops_per_frame=3)
+    assert (data.n_real, data.n_synthetic) == (8, 20)  # counts are per frame, not per patch
+    assert len(data.dataset) == 3 * (8 + 20)
+    real_part, syn_part = data.dataset.datasets
+    assert sorted(real_part.indices) == sorted(list(range(8)) * 3)
+    reference = build_training_data(real, 32, syn, ratio=2.5, seed=0, crop=16)
+    assert syn_part.indices == reference.dataset.datasets[1].indices * 3  # the same sample, each pair 3 times
+    for index in (0, len(data.dataset) - 1):
+        item = data.dataset[index]
+        assert item["image"].shape == (3, 16, 16) and item["mask"].shape == (16, 16)
 
 
-def test_full_frame_synthetic_set_needs_short_side_at_least_image_size(tmp_path):
+def test_patch_set_needs_the_same_scale_and_crop_at_least_the_segmenters(tmp_path):
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 2}, width=32, height=32, meta={"scale": 64, "crop": 32})
+    with pytest.raises(DatasetError, match="generated at scale 64 but the segmenter trains at scale 32"):
+        check_synthetic_compatible(syn, 32, 32)
+    check_synthetic_compatible(syn, 64, 32)
+    check_synthetic_compatible(syn, 64, 16)  # smaller segmenter crops are cut out of the patches
+    with pytest.raises(DatasetError, match="patches are 32².*48² crops"):
+        check_synthetic_compatible(syn, 64, 48)
+
+
+def test_synthetic_set_of_the_former_scale_convention_is_refused(tmp_path):
+    """A set recording only the old resolution / image_size (its short side) has no scale of its own."""
+    for name, meta in (("res", {"resolution": 32}), ("size", {"image_size": 32}),
+                       ("nested", {"generator": {"resolution": 32}})):
+        syn = write_toy_dataset(tmp_path / name, {"train": 2}, width=32, height=32, meta=meta)
+        for scale in (32, 64):  # refused even where the old rule (resolution == image_size) accepted it
+            with pytest.raises(DatasetError, match="32x32 under the former scale convention.*regenerate"):
+                check_synthetic_compatible(syn, scale, 32)
+
+
+def test_full_frame_synthetic_set_needs_short_side_at_least_scale(tmp_path):
     syn = write_toy_dataset(tmp_path / "frames", {"train": 2}, width=40, height=24)
-    check_synthetic_compatible(syn, 24)
-    with pytest.raises(DatasetError, match="smaller than image_size 32"):
-        check_synthetic_compatible(syn, 32)
+    check_synthetic_compatible(syn, 24, 16)
+    with pytest.raises(DatasetError, match="smaller than scale 32"):
+        check_synthetic_compatible(syn, 32, 16)
 
 
 def test_missing_synthetic_split_and_ratio_without_source(tmp_path):

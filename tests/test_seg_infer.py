@@ -15,11 +15,13 @@ from wastegan.seg.models import build_model, output_stride
 torch.set_num_threads(1)
 
 
-def _checkpoint(path, arch="DeepLabV3Plus", encoder="tu-mobilenetv3_small_050", classes=CLASS_NAMES, size=32):
+def _checkpoint(path, arch="DeepLabV3Plus", encoder="tu-mobilenetv3_small_050", classes=CLASS_NAMES, scale=32,
+                crop=32, calibration=None):
     torch.manual_seed(0)
     model = build_model(arch, encoder, len(classes))
-    torch.save(make_checkpoint(model.state_dict(), arch=arch, encoder=encoder, classes=classes, image_size=size,
-                               output_stride=output_stride(model), provenance={"seed": 0}), path)
+    torch.save(make_checkpoint(model.state_dict(), arch=arch, encoder=encoder, classes=classes, scale=scale,
+                               crop=crop, output_stride=output_stride(model), provenance={"seed": 0},
+                               calibration=calibration), path)
     return path
 
 
@@ -31,8 +33,9 @@ def ckpt(tmp_path_factory):
 @pytest.mark.parametrize("height, width", [(53, 75), (480, 640), (20, 24)])
 def test_predict_returns_native_size_labels_and_logits(ckpt, height, width):
     seg = Segmenter.load(ckpt)
-    assert (seg.arch, seg.encoder, seg.num_classes, seg.image_size) == ("DeepLabV3Plus", "tu-mobilenetv3_small_050",
-                                                                        5, 32)
+    assert (seg.arch, seg.encoder, seg.num_classes, seg.scale, seg.crop) == (
+        "DeepLabV3Plus", "tu-mobilenetv3_small_050", 5, 32, 32)
+    assert seg.temperature == 1.0  # no calibration recorded
     rgb = np.random.default_rng(0).integers(0, 256, (height, width, 3), dtype=np.uint8)
     labels, logits = seg.predict(rgb)
     assert labels.shape == (height, width) and labels.dtype == np.uint8
@@ -57,6 +60,51 @@ def test_predict_follows_the_scale_convention(ckpt):
         ref = F.interpolate(forward_padded(seg.model, x, 16), size=(96, 128), mode="bilinear", align_corners=False)
     _, logits = seg.predict(rgb)
     np.testing.assert_allclose(logits, ref[0].numpy(), atol=1e-5)
+
+
+def test_temperature_divides_the_logits_and_keeps_the_labels(ckpt, tmp_path):
+    calibrated = _checkpoint(tmp_path / "calibrated.pt", calibration={"temperature": 2.5, "ece_before": 0.2,
+                                                                      "ece_after": 0.05, "epoch": 1})
+    plain, seg = Segmenter.load(ckpt), Segmenter.load(calibrated)
+    assert seg.temperature == pytest.approx(2.5) and "temperature=2.500" in repr(seg)
+    rgb = np.random.default_rng(2).integers(0, 256, (40, 56, 3), dtype=np.uint8)
+    labels, logits = plain.predict(rgb)
+    labels_t, logits_t = seg.predict(rgb)
+    np.testing.assert_allclose(logits_t, logits / 2.5, rtol=1e-5, atol=1e-6)
+    assert np.array_equal(labels, labels_t)
+
+
+def test_predict_patches_runs_without_resizing_and_applies_the_temperature(tmp_path):
+    import torch.nn.functional as F
+
+    from wastegan.seg.infer import IMAGENET_MEAN, IMAGENET_STD, forward_padded, normalize
+
+    seg = Segmenter.load(_checkpoint(tmp_path / "t.pt", calibration={"temperature": 2.0}))
+    patches = np.random.default_rng(3).integers(0, 256, (3, 24, 40, 3), dtype=np.uint8)
+    logits = seg.predict_patches(patches, batch=2)
+    assert logits.shape == (3, 5, 24, 40) and logits.dtype == np.float32  # the patches' own size
+    x = normalize(torch.from_numpy(patches).permute(0, 3, 1, 2).float() / 255, IMAGENET_MEAN, IMAGENET_STD)
+    with torch.no_grad():
+        ref = forward_padded(seg.model, x, seg.output_stride) / 2.0
+    np.testing.assert_allclose(logits, ref.numpy(), rtol=1e-4, atol=1e-5)
+    assert F.softmax(torch.from_numpy(logits), 1).sum(1).allclose(torch.ones(3, 24, 40))
+    with pytest.raises(ValueError, match="uint8"):
+        seg.predict_patches(patches[0])
+
+
+def test_version_1_checkpoint_is_refused_with_the_reason(tmp_path, ckpt):
+    data = torch.load(ckpt, weights_only=True)
+    assert data["version"] == 2 and (data["scale"], data["crop"]) == (32, 32)
+    old = {k: v for k, v in data.items() if k not in ("scale", "crop", "calibration")}
+    old.update(version=1, image_size=32)
+    path = tmp_path / "v1.pt"
+    torch.save(old, path)
+    with pytest.raises(CheckpointError, match="version-1.*retrain"):
+        Segmenter.load(path)
+    minimal = tmp_path / "v1_minimal.pt"
+    torch.save({"format": "wastegan-segmenter", "image_size": 128}, minimal)
+    with pytest.raises(CheckpointError, match="version-1"):
+        Segmenter.load(minimal)
 
 
 def test_predict_rejects_non_rgb_input(ckpt):

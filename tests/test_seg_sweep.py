@@ -18,7 +18,8 @@ torch.set_num_threads(1)
 def data(tmp_path_factory):
     base = tmp_path_factory.mktemp("sweepdata")
     real = write_toy_dataset(base / "real", {"train": 8, "val": 2, "test": 3})
-    syn = write_toy_dataset(base / "gan", {"train": 12}, seed=9, width=32, height=32, meta={"resolution": 32})
+    syn = write_toy_dataset(base / "gan", {"train": 12}, seed=9, width=32, height=32,
+                            meta={"scale": 32, "crop": 32})
     return real, syn
 
 
@@ -78,11 +79,15 @@ def test_cli_sweep_writes_results_and_resumes(data, tmp_path, monkeypatch):
 
 def test_sweep_bad_inputs_fail_before_training(data, tmp_path):
     real, syn = data
-    other = write_toy_dataset(tmp_path / "gan64", {"train": 2}, width=64, height=64, meta={"resolution": 64})
+    other = write_toy_dataset(tmp_path / "gan64", {"train": 2}, width=64, height=64, meta={"scale": 64, "crop": 64})
     runner = CliRunner()
     result = runner.invoke(app, ["seg", "sweep", "--real", str(real), "--synthetic", f"g={other}", "--ratios", "0,1",
                                  "--out", str(tmp_path / "s1"), "--preset", "tiny"])
-    assert result.exit_code == 2 and "generated at 64x64" in result.output
+    assert result.exit_code == 2 and "generated at scale 64" in result.output
+    former = write_toy_dataset(tmp_path / "former", {"train": 2}, width=32, height=32, meta={"resolution": 32})
+    result = runner.invoke(app, ["seg", "sweep", "--real", str(real), "--synthetic", f"g={former}", "--ratios",
+                                 "0,1", "--out", str(tmp_path / "s4"), "--preset", "tiny"])
+    assert result.exit_code == 2 and "former scale convention" in result.output
     no_test = write_toy_dataset(tmp_path / "no_test", {"train": 2})
     result = runner.invoke(app, ["seg", "sweep", "--real", str(no_test), "--out", str(tmp_path / "s2"),
                                  "--preset", "tiny"])
@@ -90,7 +95,7 @@ def test_sweep_bad_inputs_fail_before_training(data, tmp_path):
     result = runner.invoke(app, ["seg", "sweep", "--real", str(real), "--ratios", "0,x", "--out",
                                  str(tmp_path / "s3"), "--preset", "tiny"])
     assert result.exit_code == 2 and "--ratios" in result.output
-    assert not any((tmp_path / s).exists() for s in ("s1", "s2", "s3"))
+    assert not any((tmp_path / s).exists() for s in ("s1", "s2", "s3", "s4"))
 
 
 def test_cli_train_then_eval(data, tmp_path):
@@ -101,19 +106,28 @@ def test_cli_train_then_eval(data, tmp_path):
                                  "--out", str(run), "--preset", "tiny", "--epochs", "1", "--seed", "3"])
     assert result.exit_code == 0, result.output
     assert "wrote checkpoint" in result.output
-    assert torch.load(run / "best.pt", weights_only=True)["seed"] == 3
+    best = torch.load(run / "best.pt", weights_only=True)
+    assert best["seed"] == 3 and best["calibration"]["temperature"] > 0  # fitted on the val split
+    assert "scale 32 on 32² crops" in result.output
     result = runner.invoke(app, ["seg", "train", "--real", str(real), "--out", str(run), "--preset", "tiny"])
     assert result.exit_code == 2 and "--resume" in result.output
     result = runner.invoke(app, ["seg", "eval", "--checkpoint", str(run / "best.pt"), "--data", str(real),
                                  "--split", "test"])
     assert result.exit_code == 0, result.output
-    assert json.loads((run / "eval_test" / "metrics.json").read_text())["frames"] == 3
+    metrics = json.loads((run / "eval_test" / "metrics.json").read_text())
+    assert metrics["frames"] == 3 and 0.0 <= metrics["ece"] <= 1.0
+    assert metrics["temperature"] == pytest.approx(best["calibration"]["temperature"])
+    assert "ECE (temperature" in result.output and "ECE without temperature" in result.output
     result = runner.invoke(app, ["seg", "eval", "--checkpoint", str(tmp_path / "none.pt"), "--data", str(real)])
     assert result.exit_code == 2 and "checkpoint not found" in result.output
 
 
 def test_default_preset_is_the_robot_model():
     cfg = load_preset("default")
-    assert (cfg.arch, cfg.encoder, cfg.image_size, cfg.epochs, cfg.batch_size) == (
-        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 128, 20, 16)
+    assert (cfg.arch, cfg.encoder, cfg.scale, cfg.crop, cfg.epochs, cfg.batch_size) == (
+        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 160, 64, 40, 16)
+    assert (cfg.crops_per_frame, cfg.scale_jitter, cfg.focus_prob, cfg.calibrate) == (8, (0.8, 1.25), 0.5, True)
+    tiny = load_preset("tiny")
+    assert (tiny.scale, tiny.crop, tiny.crops_per_frame, tiny.scale_jitter, tiny.focus_prob, tiny.calibrate) == (
+        32, 32, 1, None, 0.0, True)
     assert (cfg.lr, cfg.weight_decay) == (2.5e-3, 5e-4)

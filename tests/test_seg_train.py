@@ -49,13 +49,26 @@ def test_tiny_train_then_eval_beats_every_constant_predictor(trained, toy, tmp_p
     saved = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert saved["miou"] == pytest.approx(result["miou"])
     assert "| **mIoU**" in (tmp_path / "eval" / "metrics.md").read_text()
+    # calibration: the checkpoint's temperature is applied; the ECE with and without it is reported
+    assert (result["scale"], result["crop"]) == (32, 32) and "image_size" not in result
+    assert result["temperature"] == pytest.approx(summary["calibration"]["temperature"])
+    assert 0.0 <= result["ece"] <= 1.0 and 0.0 <= result["ece_uncalibrated"] <= 1.0
+    reliability = result["reliability"]
+    assert len(reliability) == 15 and sum(b["pixels"] for b in reliability) > 0
+    assert "ECE (temperature" in (tmp_path / "eval" / "metrics.md").read_text()
 
 
 def test_checkpoint_records_model_scale_data_and_val_miou(trained, toy):
     out, summary = trained
     ckpt = torch.load(out / "best.pt", weights_only=True)
-    assert (ckpt["arch"], ckpt["encoder"], ckpt["image_size"], ckpt["num_classes"]) == (
-        "Unet", "tu-mobilenetv3_small_050", 32, 5)
+    assert (ckpt["arch"], ckpt["encoder"], ckpt["scale"], ckpt["crop"], ckpt["num_classes"]) == (
+        "Unet", "tu-mobilenetv3_small_050", 32, 32, 5)
+    assert ckpt["version"] == 2 and "image_size" not in ckpt
+    calibration = ckpt["calibration"]  # tiny calibrates on val after training
+    assert calibration["temperature"] > 0 and calibration["epoch"] == summary["best_epoch"]
+    assert calibration["nll_after"] <= calibration["nll_before"] + 1e-6  # T minimises the val NLL
+    assert 0.0 <= calibration["ece_after"] <= 1.0 and 0.0 <= calibration["ece_before"] <= 1.0
+    assert summary["calibration"]["temperature"] == pytest.approx(calibration["temperature"])
     assert ckpt["classes"][0] == "background" and ckpt["normalization"]["mean"][0] == pytest.approx(0.485)
     assert ckpt["data"]["real"] == str(toy) and ckpt["data"]["ratio"] == 0.0 and ckpt["seed"] == 0
     assert ckpt["data"]["n_real"] == 16 and len(ckpt["data"]["class_weights"]) == 5
@@ -147,9 +160,12 @@ def test_missing_split_and_corrupt_checkpoint_in_eval(trained, toy, tmp_path):
 
 
 def test_bad_training_inputs_write_nothing(toy, tmp_path):
-    syn = write_toy_dataset(tmp_path / "syn64", {"train": 4}, width=64, height=64, meta={"resolution": 64})
-    with pytest.raises(DatasetError, match="generated at 64x64"):
+    syn = write_toy_dataset(tmp_path / "syn64", {"train": 4}, width=64, height=64, meta={"scale": 64, "crop": 64})
+    with pytest.raises(DatasetError, match="generated at scale 64 but the segmenter trains at scale 32"):
         train_segmenter(load_preset("tiny"), toy, tmp_path / "run_a", synthetic=syn, ratio=1, progress=False)
+    former = write_toy_dataset(tmp_path / "former", {"train": 4}, width=32, height=32, meta={"resolution": 32})
+    with pytest.raises(DatasetError, match="former scale convention"):
+        train_segmenter(load_preset("tiny"), toy, tmp_path / "run_d", synthetic=former, ratio=1, progress=False)
     with pytest.raises(DatasetError, match="'train' not found"):
         train_segmenter(load_preset("tiny"), tmp_path / "nowhere", tmp_path / "run_b", progress=False)
     with pytest.raises(ValueError, match="needs a synthetic set"):
@@ -158,19 +174,22 @@ def test_bad_training_inputs_write_nothing(toy, tmp_path):
         load_preset("tiny", encoder="resnet51")
     with pytest.raises(ValueError, match="unknown preset"):
         load_preset("huge")
-    assert not any((tmp_path / name).exists() for name in ("run_a", "run_b", "run_c"))
+    with pytest.raises(ValueError, match="crop must be in"):
+        load_preset("tiny", crop=64)  # a crop larger than the frames' short side
+    assert not any((tmp_path / name).exists() for name in ("run_a", "run_b", "run_c", "run_d"))
 
 
 def test_finetune_init_must_match(trained, toy, tmp_path):
     out, _ = trained
-    cfg = TrainConfig(arch="DeepLabV3Plus", encoder="tu-mobilenetv3_small_050", image_size=32, epochs=1,
-                      batch_size=8)
+    cfg = TrainConfig(arch="DeepLabV3Plus", encoder="tu-mobilenetv3_small_050", scale=32, crop=32, epochs=1,
+                      batch_size=8, crops_per_frame=1, scale_jitter=None, focus_prob=0.0)
     with pytest.raises(CheckpointError, match="cannot fine-tune.*arch"):
         train_segmenter(cfg, toy, tmp_path / "ft", init_from=out / "best.pt", progress=False)
 
 
 def test_training_with_synthetic_records_the_sample(toy, tmp_path):
-    syn = write_toy_dataset(tmp_path / "syn", {"train": 10}, seed=5, width=32, height=32, meta={"resolution": 32})
+    syn = write_toy_dataset(tmp_path / "syn", {"train": 10}, seed=5, width=32, height=32,
+                            meta={"scale": 32, "crop": 32})
     summary = train_segmenter(load_preset("tiny", epochs=1), toy, tmp_path / "mix", synthetic=syn, ratio=2.5,
                               progress=False)
     data = torch.load(tmp_path / "mix" / "best.pt", weights_only=True)["data"]

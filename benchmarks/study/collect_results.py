@@ -247,7 +247,7 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
     for gan in [*study["gans"], "real_train"]:
         q = read_json(work / "quality" / f"{gan}.json")
         if q:
-            features = {**q["features"], "resolution": q["resolution"], "n_subsets": q["n_subsets"],
+            features = {**q["features"], "scale": q["scale"], "crop": q["crop"], "n_subsets": q["n_subsets"],
                         "subset_size": q["subset_size"], "definition": q["definition"]}
             break
     return {"rows": rows, "reference_kid": None if not reference else
@@ -396,7 +396,8 @@ def describe_plan(plan: list[dict]) -> str:
 
 def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None,
              selection: dict | None) -> list[str]:
-    out = [f"Scale of this run: GANs and segmenters at {study['resolution']}² (the paper: 256²), "
+    out = [f"Scale of this run: frames at short side {study['seg_scale']} px, GANs and segmenters trained on "
+           f"{study['crop']}² patches of them (the paper: 256² GAN images), "
            f"{study['gan_steps']} GAN steps of batch {study['gan_batch']}, {study['frames']['plant_train']} labeled "
            f"plant frames, segmenter preset `{study['seg_preset']}` for {study['seg_epochs']} epoch(s), seeds "
            f"{', '.join(map(str, study['seeds']))}, ratios {', '.join(f'{r:g}' for r in study['ratios'])}, "
@@ -427,10 +428,9 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None
     if real_row:
         missed = [c for c in CLASS_NAMES if (real_row["iou_mean"].get(c) or 0.0) < 0.01]
         if missed:
-            out.append(f"The real-only segmenter at {study['resolution']}² finds almost none of "
+            out.append(f"The real-only segmenter at scale {study['seg_scale']} finds almost none of "
                        f"{', '.join(missed)} (plant-test IoU < 0.01, {real_row['n']} seed(s)); its mIoU "
-                       f"{real_row['miou_mean']:.3f} comes from the other classes. Frames are resized so that "
-                       f"their short side is {study['resolution']} px, and small objects shrink to a few pixels.")
+                       f"{real_row['miou_mean']:.3f} comes from the other classes.")
     out.append(describe_gain(find_gain(seg, t, "wastegan", REAL_ONLY), "wasteGAN augmentation vs real-only "
                              "(plant test)", PAPER_MIOU_GAIN_VS_REAL))
     out.append(describe_gain(find_gain(seg, t, "semanticgan", REAL_ONLY), "semanticGAN augmentation vs real-only "
@@ -499,7 +499,8 @@ def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, fo
     lines += ["", "## GANs", ""]
     if feat:
         lines += [f"KID: {feat['definition']}; {feat['n_subsets']} subsets of {feat['subset_size']} images at "
-                  f"{feat['resolution']}², against plant test. Features: {feat['network']} ({feat['layer']}, "
+                  f"{feat['crop']}² patches at scale {feat['scale']}, against plant test. Features: "
+                  f"{feat['network']} ({feat['layer']}, "
                   f"d = {feat['feature_dim']}), trained on the real plant frames only — not Inception, so values "
                   f"are comparable within this study only.", ""]
     lines += ["| GAN | steps | s/step | training wall time | KID ×10³ | L_p backbone | samples |",

@@ -18,7 +18,7 @@
 # Every variable below can be set in the environment to override its scale default. Every step resumes:
 # re-running after an interruption continues where it stopped (renders skip complete frames, GAN training
 # resumes its checkpoint, generation skips written samples, sweep cells with results are skipped, trials
-# append to results.jsonl). Use a fresh WORK when changing a setting that shapes a result (SIZE, presets,
+# append to results.jsonl). Use a fresh WORK when changing a setting that shapes a result (SEG_SCALE, CROP, presets,
 # counts of steps/epochs); the commands refuse to mix runs made with other settings.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -27,31 +27,34 @@ PY=${PY:-.venv/bin/python}
 SCALE=${SCALE:-full}
 
 case "$SCALE" in
-  full)  : "${SIZE:=128}" "${GAN_STEPS:=2000}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
+  full)  : "${SEG_SCALE:=160}" "${CROP:=128}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=2000}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
            "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" \
            "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study}" "${DOCS:=docs}" \
            "${THREADS:=2}" "${WORKERS:=2}" ;;
-  cpu)   : "${SIZE:=64}" "${GAN_STEPS:=450}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
-           "${N_LAB:=100}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=20}" "${RUNS:=58}" \
+  # cpu: the *_cpu GAN presets (collapse guard, CPU widths, lr and EMA chosen for the 2-core budget)
+  # on 64² patches of frames at short side 160, the segmenters' default scale.
+  cpu)   : "${SEG_SCALE:=160}" "${CROP:=64}" "${GAN_SUFFIX:=_cpu}" "${GAN_STEPS:=8000}" "${GAN_BATCH:=8}" \
+           "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
+           "${N_LAB:=100}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=40}" "${RUNS:=58}" \
            "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study_cpu}" "${DOCS:=docs}" "${THREADS:=1}" "${WORKERS:=2}" \
-           "${GAN_LR:=0.001}" "${GAN_LR_MAPPING:=0.00001}" "${GAN_EMA:=0.99}" "${GAN_SAMPLE_EVERY:=100}"
+           "${CHECKPOINT_EVERY:=250}"
          # Three seeds at ratios 0-2.5 for the two GANs the paper compares, ratios 5 and 10 at the first
          # seed, the ablations at the first seed; ratio 25 (2600 frames an epoch) is left to the full scale.
-         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 wastegan,semanticgan:5:0 wastegan,semanticgan:10:0 no_limc,no_genxl:1,2.5,5:0}" ;;
-  quick) : "${SIZE:=32}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
+         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 wastegan,semanticgan:5:0 wastegan,semanticgan:10:0 no_limc,no_genxl,no_guard:1,2.5,5:0}" ;;
+  quick) : "${SEG_SCALE:=32}" "${CROP:=32}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
            "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;
   *) echo "SCALE must be 'full', 'cpu' or 'quick', got '$SCALE'" >&2; exit 2 ;;
 esac
 : "${DOCS:=$WORK/docs}"                       # quick runs never touch the repository's docs/
-: "${GANS:=wastegan semanticgan no_limc no_genxl}"
+if [ "$GAN_SUFFIX" = _cpu ]; then : "${GANS:=wastegan semanticgan no_limc no_genxl no_guard}"
+else : "${GANS:=wastegan semanticgan no_limc no_genxl}"; fi
+: "${N_UNLABELED:=$((4 * N_TRAIN))}"          # unlabeled plant frames for semanticGAN's image discriminator
 : "${SEED:=0}"                                # data, GAN and protocol seed
 : "${KID_N:=1000}"                            # images per set for KID (capped at the set sizes)
 : "${CHECKPOINT_EVERY:=50}"                   # GAN checkpoint interval (steps): an interruption loses little
 : "${TRIAL_BUDGET:=300}"                      # seconds per robot trial before it is stopped
-# GAN training overrides of the presets' train section (empty: the preset's own value). The paper's lr
-# (1e-4, mapping 1e-6) and EMA (0.997) assume many thousand GPU steps; the cpu scale allows a few
-# hundred, so it uses 1e-3 (mapping 1e-5, StyleGAN2's ratio of 0.01) and a shorter EMA memory.
+# GAN training overrides of the presets' train section (empty: the preset's own value).
 : "${GAN_LR:=}" "${GAN_LR_MAPPING:=}" "${GAN_EMA:=}" "${GAN_SAMPLE_EVERY:=}"
 # The sweep as space-separated SOURCES:RATIOS:SEEDS groups (comma lists); default: every GAN at every
 # ratio and seed. Cells shared by groups (the real-only ones) train once.
@@ -90,7 +93,8 @@ $PY - "$WORK/study.json" <<EOF
 import sys
 from wastegan.atomic import write_json
 write_json(sys.argv[1], {
-    "scale": "$SCALE", "resolution": $SIZE, "gan_steps": $GAN_STEPS, "gan_batch": $GAN_BATCH,
+    "scale": "$SCALE", "seg_scale": $SEG_SCALE, "crop": $CROP, "gan_presets": [g + "$GAN_SUFFIX" for g in "$GANS".split()],
+    "gan_steps": $GAN_STEPS, "gan_batch": $GAN_BATCH, "unlabeled_frames": $N_UNLABELED,
     "gans": "$GANS".split(), "frames": {"plant_train": $N_TRAIN, "plant_val": $N_VAL, "plant_test": $N_TEST,
                                         "lab_test": $N_LAB},
     "synthetic_pairs": $N_GEN, "ratios": [float(r) for r in "$RATIOS".split(",")],
@@ -110,34 +114,10 @@ stage render_plant_train $WG data render --domain plant --split train --n "$N_TR
 stage render_plant_val $WG data render --domain plant --split val --n "$N_VAL" --seed "$SEED" --out "$PLANT"
 stage render_plant_test $WG data render --domain plant --split test --n "$N_TEST" --seed "$SEED" --out "$PLANT"
 stage render_lab_test $WG data render --domain lab --split test --n "$N_LAB" --seed "$SEED" --out "$LAB"
+stage render_plant_unlabeled $WG data render --domain plant --split train --n "$N_UNLABELED" --seed "$((SEED + 7))" \
+    --out "$WORK/data/plant_unlabeled"
 $WG data check "$PLANT"
 $WG data check "$LAB"
-
-# --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
-for gan in $GANS; do
-  preset=$WORK/presets/gan_$gan.yaml   # the named preset at the study resolution, checkpointing often
-  $PY - "$gan" "$preset" <<EOF
-import sys
-from wastegan.config import save_yaml
-from wastegan.gan.config import load_preset
-train = {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
-         "sample_every": int("$GAN_SAMPLE_EVERY" or max($CHECKPOINT_EVERY, $GAN_STEPS // 4))}
-train.update({k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"), ("lr_mapping", "$GAN_LR_MAPPING"),
-                                       ("ema_decay", "$GAN_EMA")) if v})
-save_yaml(load_preset(sys.argv[1], {"model": {"resolution": $SIZE}, "train": train}), sys.argv[2])
-EOF
-  run=$WORK/gan/$gan
-  done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
-print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
-  if [ "$done_steps" -lt "$GAN_STEPS" ]; then
-    resume=""; [ -f "$run/checkpoint.pt" ] && resume="--resume"
-    stage "gan_train_$gan" $WG gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
-        --seed "$SEED" $resume
-  fi
-  stage "gan_generate_$gan" $WG gan generate --checkpoint "$run/checkpoint.pt" --n "$N_GEN" \
-      --out "$WORK/synthetic/$gan" --seed "$SEED"
-done
-[ "$UNTIL" = gans ] && exit 0
 
 # --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
 SEG_YAML=$WORK/presets/segmenter.yaml
@@ -145,7 +125,7 @@ $PY - "$SEG_YAML" <<EOF
 import sys
 from wastegan.config import save_yaml
 from wastegan.seg.train import load_preset
-save_yaml(load_preset("$SEG_PRESET", image_size=$SIZE, epochs=$EPOCHS), sys.argv[1])
+save_yaml(load_preset("$SEG_PRESET", scale=$SEG_SCALE, crop=$CROP, epochs=$EPOCHS), sys.argv[1])
 EOF
 sweep() {  # SOURCES RATIOS SEEDS (comma lists)
   local sources=() name
@@ -156,6 +136,34 @@ sweep() {  # SOURCES RATIOS SEEDS (comma lists)
 stage sweep_real_only sweep "" 0 "$FIRST_SEED"
 FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n 1)
 
+# --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
+for gan in $GANS; do
+  preset=$WORK/presets/gan_$gan.yaml   # the named preset at the study's scale and patch size
+  $PY - "$gan" "$preset" <<EOF
+import sys
+from wastegan.config import save_yaml
+from wastegan.gan.config import load_preset
+train = {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
+         "sample_every": int("$GAN_SAMPLE_EVERY" or max($CHECKPOINT_EVERY, $GAN_STEPS // 4))}
+train.update({k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"), ("lr_mapping", "$GAN_LR_MAPPING"),
+                                       ("ema_decay", "$GAN_EMA")) if v})
+save_yaml(load_preset(sys.argv[1] + "$GAN_SUFFIX", {"model": {"resolution": $CROP, "scale": $SEG_SCALE},
+                                                    "train": train}), sys.argv[2])
+EOF
+  run=$WORK/gan/$gan
+  done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
+print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
+  if [ "$done_steps" -lt "$GAN_STEPS" ]; then
+    resume=""; [ -f "$run/checkpoint.pt" ] && resume="--resume"
+    unlabeled=""; [ "$gan" = semanticgan ] && unlabeled="--unlabeled $WORK/data/plant_unlabeled"
+    stage "gan_train_$gan" $WG gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
+        --seed "$SEED" --kid-features "$FEATURES" --threads "$THREADS" $resume $unlabeled
+  fi
+  stage "gan_generate_$gan" $WG gan generate --checkpoint "$run/checkpoint.pt" --n "$N_GEN" \
+      --out "$WORK/synthetic/$gan" --seed "$SEED"
+done
+[ "$UNTIL" = gans ] && exit 0
+
 # --- 4. GAN quality: KID vs plant test, plus the real-train reference --------------------------------
 kid() {  # NAME ARGS...
   local name=$1; shift
@@ -163,8 +171,8 @@ kid() {  # NAME ARGS...
   stage "kid_$name" $WG gan quality --real "$PLANT" --features "$FEATURES" --n "$KID_N" --seed "$SEED" \
       --out "$WORK/quality/$name.json" "$@"
 }
-kid real_train --synthetic "$PLANT" --synthetic-split train --resolution "$SIZE"
-for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan"; done
+kid real_train --synthetic "$PLANT" --synthetic-split train --scale "$SEG_SCALE" --crop "$CROP"
+for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan" --pair-consistency; done
 
 # --- 5b. the full sweep -----------------------------------------------------------------------------
 for group in $SWEEP_PLAN; do

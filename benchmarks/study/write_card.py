@@ -1,10 +1,15 @@
-"""Ship the study's robot segmenters as the demo's models: copy each selected checkpoint into
-models/segmenters/ and write its Markdown card (the command that made it, data, seed, selection, metrics).
+"""Ship segmenters as the demo's models: copy each checkpoint into models/segmenters/ and write its
+Markdown card (the commands that made it, data, seed, calibration, selection, metrics).
 
-    write_card.py --work WORK --out models/segmenters
+    write_card.py --work WORK --out models/segmenters                       # the study's robot segmenters
+    write_card.py --run no_aug=RUN --run wastegan_aug=RUN2 ... --test test=PLANT --test lab=LAB \
+                  --out models/segmenters                                   # single `seg train` runs
 
-Reads WORK/selection.json (collect_results.py select) and, for each role's sweep cell, its run.json,
-summary.json and test.json. The demo's names: no_aug, wastegan_aug, semanticgan_aug.
+With --work it reads WORK/selection.json (collect_results.py select) and, for each role's sweep cell, its
+run.json, summary.json and test.json. With --run it reads each run folder's run.json and summary.json,
+evaluates best.pt on the test splits given (test.json in the run folder, reused when present) and
+reconstructs the commands from the run, the synthetic set's meta.json and its GAN's run folder. The
+demo's names: no_aug, wastegan_aug, semanticgan_aug.
 """
 
 from __future__ import annotations
@@ -41,7 +46,9 @@ def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> 
     lines = [
         f"# Segmenter `{name}`",
         "",
-        f"{config['arch']} / {config['encoder']} at {config['image_size']}², random initialisation (no "
+        f"{config['arch']} / {config['encoder']} at scale {config['scale']} (frames resized to that short side) on "
+        f"{config['crop']}² training patches, {config['crops_per_frame']} per frame per epoch; random initialisation "
+        f"(no "
         f"pretrained weights), {config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
         f"wd {config['weight_decay']} with OneCycle, class weighting `{config['class_weighting']}`, seed "
         f"{summary['seed']}. Best validation mIoU {summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); "
@@ -56,7 +63,8 @@ def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> 
         contaminants = sum(freqs[c] for c in CLASS_NAMES[1:])
         lines.append(f"- synthetic: {data['n_synthetic']} pairs (ratio {role['ratio']:g}) from the `{role['source']}` "
                      f"GAN, trained {study['gan_steps']} steps of batch {study['gan_batch']} at "
-                     f"{study['resolution']}² on the same real frames; contaminant classes cover "
+                     f"{study['crop']}² patches at scale {study['seg_scale']} on the same real frames; contaminant "
+                     f"classes cover "
                      f"{100 * contaminants:.3f}% of their mask pixels")
     lines += ["", "## Selection", "", f"Chosen without the test splits: {study_rule(role)}", "",
               "## Test metrics (full frames)", ""]
@@ -93,12 +101,114 @@ def ship(work: Path, out: Path) -> list[Path]:
     return written
 
 
+def run_metrics(run: Path, tests: dict[str, Path]) -> dict[str, Any]:
+    """{test name: {miou, iou}} of run/best.pt on each test root's test split (cached in run/test.json)."""
+    from wastegan.atomic import write_json
+    from wastegan.seg.eval import evaluate
+
+    cache = run / "test.json"
+    saved = json.loads(cache.read_text()) if cache.is_file() else {"metrics": {}}
+    for name, root in tests.items():
+        if name not in saved["metrics"]:
+            result = evaluate(run / "best.pt", root, "test", progress=False)
+            saved["metrics"][name] = {k: result[k] for k in ("miou", "iou", "ece", "ece_uncalibrated", "frames")}
+            saved["metrics"][name]["data"] = str(root)
+            write_json(cache, saved)
+    return saved["metrics"]
+
+
+def commands_for(run: Path) -> list[str]:
+    """The wastegan commands that made a `seg train` run: GAN training and generation first, if any."""
+    record = json.loads((run / "run.json").read_text())
+    data, config = record["data"], record["config"]
+    commands = []
+    if data.get("synthetic"):
+        meta = json.loads((Path(data["synthetic"]) / "meta.json").read_text())
+        gen = meta["generation"]
+        gan_run = Path(gen["checkpoint"]).parent
+        gan_summary = json.loads((gan_run / "summary.json").read_text())
+        extra = "".join(f" {flag} {gan_summary[key]}" for flag, key in (("--unlabeled", "unlabeled_root"),
+                                                                       ("--kid-features", "kid_features"))
+                        if gan_summary.get(key))
+        train = (f"wastegan gan train --data {gan_summary['data_root']} --preset {gan_summary['preset']} --steps "
+                 f"{gan_summary['steps']} --seed {gan_summary['seed']}{extra} --out {gan_run}")
+        commands += [train, f"wastegan gan generate --checkpoint {gen['checkpoint']} --n {gen['n']} --seed "
+                            f"{gen['seed']} --out {data['synthetic']}"]
+    synthetic = f" --synthetic {data['synthetic']} --ratio {data['ratio']:g}" if data.get("synthetic") else ""
+    commands.append(f"wastegan seg train --real {data['real']}{synthetic} --seed {config['seed']} --out {run}")
+    return commands
+
+
+def run_card(name: str, run: Path, tests: dict[str, Path]) -> str:
+    config = json.loads((run / "run.json").read_text())["config"]
+    summary = json.loads((run / "summary.json").read_text())
+    data = summary["data"]
+    calibration = summary.get("calibration") or {}
+    lines = [
+        f"# Segmenter `{name}`", "",
+        f"{config['arch']} / {config['encoder']} at scale {config['scale']} (frames resized to that short side; "
+        f"inference on the whole frame) trained on {config['crop']}² patches, {config['crops_per_frame']} per frame "
+        f"per epoch (scale jitter {config['scale_jitter']}, contaminant-centred with probability "
+        f"{config['focus_prob']}); random initialisation (no pretrained weights), {config['epochs']} epochs, batch "
+        f"{config['batch_size']}, AdamW lr {config['lr']} wd {config['weight_decay']} with OneCycle, class "
+        f"weighting `{config['class_weighting']}`, seed {summary['seed']}. Best validation mIoU "
+        f"{summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); this checkpoint holds those weights.",
+    ]
+    if calibration:
+        lines += ["", f"Softmax temperature {calibration['temperature']:.3f}, fitted on the validation split "
+                      f"(validation ECE {calibration['ece_before']:.3f} -> {calibration['ece_after']:.3f}); the "
+                      "checkpoint's logits are divided by it, so a softmax threshold is a probability."]
+    lines += ["", "## Data", "", f"- real: the {data['n_real']} frames of `{data['real']}` (train split); "
+              "validation on its val split"]
+    if data.get("synthetic"):
+        freqs = class_frequencies(data["synthetic"])["frequencies"]
+        contaminants = sum(freqs[c] for c in CLASS_NAMES[1:])
+        lines.append(f"- synthetic: {data['n_synthetic']} generated pairs (ratio {data['ratio']:g}) from "
+                     f"`{data['synthetic']}`; contaminant classes cover {100 * contaminants:.2f}% of their mask "
+                     f"pixels")
+    metrics = run_metrics(run, tests)
+    lines += ["", "## Test metrics (full frames)", ""] + metrics_table(metrics)
+    lines += ["", "ECE with the temperature: " + ", ".join(
+        f"{TEST_LABELS.get(t, t)} {m['ece']:.3f} (without: {m['ece_uncalibrated']:.3f})" for t, m in metrics.items())]
+    lines += ["", "## How it was made", "", "```bash", *commands_for(run), "```", ""]
+    return "\n".join(lines)
+
+
+def ship_runs(runs: dict[str, Path], tests: dict[str, Path], out: Path) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, run in runs.items():
+        card_text = run_card(name, run, tests)
+        copy_file(run / "best.pt", out / f"{name}.pt")
+        write_text(out / f"{name}.md", card_text)
+        written += [out / f"{name}.pt", out / f"{name}.md"]
+        print(f"shipped {run / 'best.pt'} -> {out / name}.pt (+ card)")
+    return written
+
+
+def _pairs(values: list[str], option: str) -> dict[str, Path]:
+    pairs = {}
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not name:
+            raise SystemExit(f"error: {option} expects NAME=PATH, got {value!r}")
+        pairs[name] = Path(path)
+    return pairs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--work", type=Path, required=True, help="the study's WORK folder")
+    parser.add_argument("--work", type=Path, help="the study's WORK folder")
+    parser.add_argument("--run", action="append", default=[], help="NAME=RUN_FOLDER of a `seg train` run")
+    parser.add_argument("--test", action="append", default=[], help="NAME=ROOT test set for --run cards")
     parser.add_argument("--out", type=Path, required=True, help="folder for the .pt files and cards")
     args = parser.parse_args()
-    ship(args.work, args.out)
+    if (args.work is None) == (not args.run):
+        raise SystemExit("error: give either --work or --run NAME=RUN (one or more)")
+    if args.work is not None:
+        ship(args.work, args.out)
+    else:
+        ship_runs(_pairs(args.run, "--run"), _pairs(args.test, "--test"), args.out)
 
 
 if __name__ == "__main__":

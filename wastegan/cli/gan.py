@@ -21,7 +21,14 @@ def train(
     steps: int = typer.Option(..., "--steps", help="Total training steps (a resumed run continues to this)."),
     out: Path = typer.Option(..., "--out", help="Run folder: checkpoint.pt, config.yaml, samples/, losses.json."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT/checkpoint.pt."),
-    resolution: int | None = typer.Option(None, "--resolution", help="Override model.resolution (power of 2)."),
+    resolution: int | None = typer.Option(None, "--resolution",
+                                          help="Override model.resolution, the patch size (power of 2)."),
+    scale: int | None = typer.Option(None, "--scale",
+                                     help="Override model.scale, the short side of the frames patches are cut from."),
+    kid_features: Path | None = typer.Option(None, "--kid-features",
+                                             help="A real-only segmenter checkpoint whose encoder gives the KID "
+                                                  "features in metrics.jsonl (none: no KID while training)."),
+    threads: int | None = typer.Option(None, "--threads", help="torch CPU threads."),
     seed: int = typer.Option(0, "--seed", help="Seed of initialisation, data order, latents."),
     unlabeled: Path | None = typer.Option(None, "--unlabeled",
                                           help="Extra unlabeled images (ROOT/train/data) for D_rgb."),
@@ -36,12 +43,27 @@ def train(
     reuse_freed_memory()
     if steps < 1:
         raise ValueError(f"--steps must be >= 1, got {steps}")
+    if threads is not None:
+        if threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {threads}")
+        import torch
+
+        torch.set_num_threads(threads)
+    if kid_features is not None and not kid_features.is_file():
+        raise FileNotFoundError(f"--kid-features: segmenter checkpoint not found: {kid_features}")
     overrides: dict = {}
-    if resolution is not None:
-        overrides["model"] = {"resolution": resolution}
+    model_overrides = {k: v for k, v in (("resolution", resolution), ("scale", scale)) if v is not None}
+    if model_overrides:
+        overrides["model"] = model_overrides
     if batch_size is not None:
         overrides["train"] = {"batch_size": batch_size}
     if resume:
+        from wastegan.gan.train import load_checkpoint
+
+        recorded = load_checkpoint(out / CHECKPOINT_NAME)["data_root"]
+        if Path(recorded).resolve() != data.resolve():
+            raise ValueError(f"{out / CHECKPOINT_NAME}: the run was trained on --data {recorded}, not {data}; a "
+                             f"resumed run must see the same data (choose another --out for a new run)")
         trainer = GanTrainer.resume(out, data_root=data, unlabeled_root=unlabeled)
         if preset is not None or overrides:
             # Only a config identical to the checkpoint's continues the same run.
@@ -58,13 +80,18 @@ def train(
             raise ValueError(f"{out / CHECKPOINT_NAME} already exists; pass --resume to continue it "
                              f"or choose another --out")
         trainer = GanTrainer(load_preset(preset or "wastegan", overrides), data, out, seed=seed,
-                             unlabeled_root=unlabeled)
+                             unlabeled_root=unlabeled, kid_features=kid_features)
+    if trainer.monitor is not None:
+        print(f"metrics: {out / 'metrics.jsonl'}, curves: {out / 'training.png'}, samples: {out / 'samples'}")
     summary = trainer.train(steps)
     rate = "no step run" if summary["seconds_per_step"] is None else f"{summary['seconds_per_step']:.3f} s/step"
     print(f"{summary['steps']} steps, {rate}; {summary['perceptual_note']}")
     wrote("checkpoint", summary["checkpoint"])
     wrote("summary", out / "summary.json")
     wrote("samples", out / "samples")
+    if trainer.monitor is not None:
+        wrote("metrics", out / "metrics.jsonl")
+        wrote("curves", out / "training.png")
 
 
 @app.command("generate")
@@ -105,21 +132,33 @@ def quality(
     seed: int = typer.Option(0, "--seed", help="Seed of crops, GAN samples and KID subsets."),
     real_split: str = typer.Option("test", "--real-split", help="Split of --real."),
     synthetic_split: str = typer.Option("train", "--synthetic-split", help="Split of --synthetic."),
-    resolution: int | None = typer.Option(None, "--resolution",
-                                          help="Crop size (default: the GAN's resolution, else the segmenter's)."),
+    scale: int | None = typer.Option(None, "--scale", help="Short side of the real frames (default: the GAN's)."),
+    crop: int | None = typer.Option(None, "--crop", help="Patch size (default: the GAN's)."),
     subsets: int = typer.Option(100, "--subsets", help="Random subsets KID is averaged over."),
     subset_size: int = typer.Option(1000, "--subset-size", help="Images per subset (capped at the set sizes)."),
+    pairs: bool = typer.Option(False, "--pair-consistency",
+                               help="Also measure pair consistency: the --features segmenter's mIoU against the "
+                                    "generated masks, beside its mIoU on real patches."),
 ) -> None:
-    """KID between real frames and GAN samples, on features of a segmenter trained here (no downloads)."""
+    """KID between real frames and GAN samples, on features of a segmenter trained here (no downloads), and
+    optionally the pair consistency of the generated image/mask pairs."""
     from wastegan.atomic import write_json
-    from wastegan.gan.quality import measure_kid
+    from wastegan.gan.quality import measure_kid, measure_pair_consistency
 
+    if n < 2:
+        raise ValueError(f"--n must be >= 2, got {n}")
     result = measure_kid(real_root=real, features=features, checkpoint=checkpoint, synthetic_root=synthetic,
-                         real_split=real_split, synthetic_split=synthetic_split, n=n, seed=seed,
-                         resolution=resolution, n_subsets=subsets, subset_size=subset_size)
-    print(f"KID {result['kid']:.4g} ± {result['kid_std']:.3g} ({result['n_real']} real vs {result['n_fake']} "
-          f"generated, {result['n_subsets']} subsets of {result['subset_size']}, {result['resolution']}²); "
-          f"features: {result['features']['network']} ({result['features']['layer']}, "
-          f"d={result['features']['feature_dim']})")
+                         real_split=real_split, synthetic_split=synthetic_split, n=n, seed=seed, scale=scale,
+                         crop=crop, n_subsets=subsets, subset_size=subset_size)
+    print(f"KID {result['kid']:.5f} ± {result['kid_std']:.5f} ({result['n_real']} real, {result['n_fake']} "
+          f"generated, {result['n_subsets']} subsets of {result['subset_size']}, scale {result['scale']}, "
+          f"{result['crop']}² patches)")
+    if pairs:
+        pc = measure_pair_consistency(real_root=real, segmenter=features, checkpoint=checkpoint,
+                                      synthetic_root=synthetic, real_split=real_split,
+                                      synthetic_split=synthetic_split, n=n, seed=seed)
+        result["pair_consistency"] = pc
+        print(f"pair consistency mIoU {pc['pair_consistency_miou']:.4f} vs real-patch mIoU {pc['real_patch_miou']:.4f}"
+              f" (ratio {pc['ratio_to_real']:.2f})")
     write_json(out, result)
     wrote("quality", out)

@@ -44,7 +44,8 @@ def train(
     out: Path = typer.Option(..., help="Run folder (must be new or empty, unless --resume)."),
     preset: str = typer.Option("default", help="Preset name (default, tiny) or a YAML file."),
     epochs: int | None = typer.Option(None, help="Override the preset's epochs."),
-    image_size: int | None = typer.Option(None, help="Override the preset's image_size."),
+    scale: int | None = typer.Option(None, help="Override the preset's scale (short side of the frames, px)."),
+    crop: int | None = typer.Option(None, help="Override the preset's training crop (px)."),
     batch_size: int | None = typer.Option(None, help="Override the preset's batch size."),
     seed: int | None = typer.Option(None, help="Seed (model init, crops, synthetic sample)."),
     encoder_weights: Path | None = typer.Option(None, help="Local encoder weights file (no download)."),
@@ -59,10 +60,10 @@ def train(
 
     if threads:
         torch.set_num_threads(threads)
-    cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, image_size=image_size,
+    cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, scale=scale, crop=crop,
                       batch_size=batch_size, seed=seed,
                       encoder_weights=str(encoder_weights) if encoder_weights else None)
-    print(f"model {cfg.arch} / {cfg.encoder} at {cfg.image_size}²; encoder weights: "
+    print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
           f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
     summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume, init_from=init_from)
     val = summary["best_val_miou"]

@@ -1,11 +1,25 @@
 """PyTorch dataset over the layout, with the project's one scale convention.
 
-A frame is resized so that its short side equals ``image_size`` (area/bilinear for images,
-nearest-neighbour ONLY for masks, so no invalid ids appear at edges), then:
+Scale and crop are kept apart (DESIGN.md):
 
-- ``mode="random_crop"``: a random image_size² crop and a random horizontal flip (training),
-- ``mode="center_crop"``: the central image_size² crop (deterministic evaluation of square models),
-- ``mode="full"``: the whole resized frame (segmenter evaluation).
+- ``scale``: a frame is resized so that its short side is ``scale`` pixels (area/bilinear for images,
+  nearest-neighbour ONLY for masks, so no invalid ids appear at edges);
+- ``crop``: models train on ``crop``² patches of such frames; the GAN learns patches of that size at the
+  same scale, so its pairs are exactly what a segmenter at that scale trains on.
+
+A *patch set* (a generated set whose meta.json records ``scale`` and ``crop``) already holds crop² patches
+at its scale: its frames are used as they are, never resized again (resizing a patch to the short side
+would change the scale it was generated at).
+
+Modes:
+
+- ``mode="random_crop"``: a random crop² patch and a random horizontal flip (training); with
+  ``scale_jitter=(lo, hi)`` the patch covers ``crop / f`` pixels of the frame for f ~ U(lo, hi) and is
+  resized to crop² (images bilinear, masks nearest), i.e. a zoom in or out around the nominal scale;
+  with ``focus_prob > 0`` the patch is centred, with that probability, on a random pixel of a random
+  contaminant class present in the frame (rare classes would otherwise be seen a few times an epoch);
+- ``mode="center_crop"``: the central crop² patch (deterministic evaluation of square models),
+- ``mode="full"``: the whole resized frame (segmenter evaluation and inference).
 
 Items are ``{"image": float32 (3, H, W) in [0, 1], "mask": int64 (H, W), "name": str}``.
 """
@@ -14,12 +28,13 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import torch
 
-from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
+from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask, read_meta
 
 MODES = ("random_crop", "center_crop", "full")
 
@@ -41,22 +56,60 @@ def resize_pair(image: np.ndarray, mask: np.ndarray, size: int) -> tuple[np.ndar
     return resize_short_side(image, size), resize_short_side(mask, size, nearest=True)
 
 
-class SegmentationDataset(torch.utils.data.Dataset):
-    """Image/mask pairs of one split, resized per the scale convention and cached in memory.
+def patch_set_scale(meta: dict[str, Any]) -> tuple[int, int] | None:
+    """(scale, crop) of a patch set's meta.json (a generated set), or None for a set of whole frames."""
+    scale, crop = meta.get("scale"), meta.get("crop")
+    if isinstance(scale, int) and isinstance(crop, int) and not isinstance(scale, bool):
+        return scale, crop
+    return None
 
-    ``names`` restricts to a subset (e.g. a seeded sample of a synthetic set).
+
+def random_patch_box(h: int, w: int, size: int, rng: torch.Generator | None = None,
+                     center: tuple[int, int] | None = None) -> tuple[int, int]:
+    """(top, left) of a size² box inside an h x w frame: uniform, or as close to ``center`` as fits."""
+    if center is None:
+        top = int(torch.randint(0, h - size + 1, (), generator=rng).item())
+        left = int(torch.randint(0, w - size + 1, (), generator=rng).item())
+        return top, left
+    cy, cx = center
+    return int(np.clip(cy - size // 2, 0, h - size)), int(np.clip(cx - size // 2, 0, w - size))
+
+
+class SegmentationDataset(torch.utils.data.Dataset):
+    """Image/mask pairs of one split at ``scale`` (short side), cached in memory; see the module docstring.
+
+    ``crop`` is the patch size of the crop modes (default: ``scale``); ``names`` restricts to a subset
+    (e.g. a seeded sample of a synthetic set). Random choices use torch's global generator, seeded by the
+    caller, so a seeded run draws the same patches.
     """
 
-    def __init__(self, root: str | os.PathLike, split: str, image_size: int, mode: str = "random_crop",
-                 names: list[str] | None = None, cache: bool = True):
+    def __init__(self, root: str | os.PathLike, split: str, scale: int, mode: str = "random_crop",
+                 names: list[str] | None = None, cache: bool = True, crop: int | None = None,
+                 scale_jitter: tuple[float, float] | None = None, focus_prob: float = 0.0,
+                 focus_classes: tuple[int, ...] = (1, 2, 3, 4)):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        if image_size < 8:
-            raise ValueError(f"image_size must be >= 8, got {image_size}")
+        if scale < 8:
+            raise ValueError(f"scale must be >= 8, got {scale}")
+        crop = scale if crop is None else crop
+        if not 8 <= crop <= scale:
+            raise ValueError(f"crop must be in [8, scale={scale}], got {crop}")
+        if scale_jitter is not None and not 0 < scale_jitter[0] <= scale_jitter[1]:
+            raise ValueError(f"scale_jitter must be (low, high) with 0 < low <= high, got {scale_jitter}")
+        if not 0.0 <= focus_prob <= 1.0:
+            raise ValueError(f"focus_prob must be in [0, 1], got {focus_prob}")
         self.root = Path(root)
         self.split = split
-        self.image_size = image_size
+        self.scale = scale
+        self.crop = crop
         self.mode = mode
+        self.scale_jitter = scale_jitter
+        self.focus_prob = focus_prob
+        self.focus_classes = tuple(focus_classes)
+        self.patch_set = patch_set_scale(read_meta(self.root))
+        if self.patch_set is not None and self.patch_set[0] != scale:
+            raise DatasetError(f"{self.root / 'meta.json'}: a patch set at scale {self.patch_set[0]} cannot be "
+                               f"read at scale {scale} (its patches would change scale)")
         frames = list_frames(self.root, split)
         if names is not None:
             by_name = {f.name: f for f in frames}
@@ -66,12 +119,13 @@ class SegmentationDataset(torch.utils.data.Dataset):
             frames = [by_name[n] for n in names]
         self.frames = frames
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if cache else None
+        self._focus: dict[int, dict[int, np.ndarray]] = {}
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def load_resized(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """(RGB uint8, mask uint8) of frame ``index`` with the short side at image_size."""
+        """(RGB uint8, mask uint8) of frame ``index`` with the short side at ``scale`` (patch sets as stored)."""
         if self._cache is not None and index in self._cache:
             return self._cache[index]
         frame = self.frames[index]
@@ -79,23 +133,53 @@ class SegmentationDataset(torch.utils.data.Dataset):
         if image.shape[:2] != mask.shape:
             raise DatasetError(f"{frame.mask}: mask size {mask.shape[::-1]} differs from image size "
                                f"{image.shape[1::-1]}")
-        pair = resize_pair(image, mask, self.image_size)
+        if self.patch_set is not None:
+            if min(mask.shape) < self.crop:
+                raise DatasetError(f"{frame.image}: patch is {mask.shape[1]}x{mask.shape[0]}, smaller than crop "
+                                   f"{self.crop}")
+            pair = (image, mask)
+        else:
+            pair = resize_pair(image, mask, self.scale)
         if self._cache is not None:
             self._cache[index] = pair
         return pair
 
+    def _focus_pixels(self, index: int, mask: np.ndarray) -> dict[int, np.ndarray]:
+        if index not in self._focus:
+            self._focus[index] = {c: np.argwhere(mask == c) for c in self.focus_classes if (mask == c).any()}
+        return self._focus[index]
+
+    def _random_patch(self, index: int, image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h, w = mask.shape
+        size = self.crop
+        if self.scale_jitter is not None:
+            lo, hi = self.scale_jitter
+            factor = lo + (hi - lo) * float(torch.rand(()).item())
+            size = int(min(h, w, max(8, round(self.crop / factor))))
+        center = None
+        if self.focus_prob > 0 and float(torch.rand(()).item()) < self.focus_prob:
+            pixels = self._focus_pixels(index, mask)
+            if pixels:
+                classes = sorted(pixels)
+                chosen = pixels[classes[int(torch.randint(0, len(classes), ()).item())]]
+                cy, cx = chosen[int(torch.randint(0, len(chosen), ()).item())]
+                center = (int(cy), int(cx))
+        top, left = random_patch_box(h, w, size, center=center)
+        image, mask = image[top:top + size, left:left + size], mask[top:top + size, left:left + size]
+        if size != self.crop:
+            image = cv2.resize(image, (self.crop, self.crop), interpolation=cv2.INTER_LINEAR)
+            mask = cv2.resize(mask, (self.crop, self.crop), interpolation=cv2.INTER_NEAREST)
+        if torch.rand(()).item() < 0.5:
+            image, mask = image[:, ::-1], mask[:, ::-1]
+        return image, mask
+
     def __getitem__(self, index: int) -> dict:
         image, mask = self.load_resized(index)
-        s = self.image_size
-        h, w = mask.shape
         if self.mode == "random_crop":
-            # torch's global generator: seeded by the caller / DataLoader worker seeding.
-            top = int(torch.randint(0, h - s + 1, ()).item())
-            left = int(torch.randint(0, w - s + 1, ()).item())
-            image, mask = image[top:top + s, left:left + s], mask[top:top + s, left:left + s]
-            if torch.rand(()).item() < 0.5:
-                image, mask = image[:, ::-1], mask[:, ::-1]
+            image, mask = self._random_patch(index, image, mask)
         elif self.mode == "center_crop":
+            h, w = mask.shape
+            s = self.crop
             top, left = (h - s) // 2, (w - s) // 2
             image, mask = image[top:top + s, left:left + s], mask[top:top + s, left:left + s]
         image_t = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float().div_(255.0)

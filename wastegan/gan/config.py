@@ -19,7 +19,8 @@ PRESET_DIR = Path(__file__).parent / "presets"
 
 @dataclasses.dataclass
 class ModelConfig:
-    resolution: int = 128            # paper: 256; 128 is the CPU default
+    resolution: int = 128            # patch size (crop) of the generated pairs; paper: 256
+    scale: int = 160                 # short side of the real frames the patches are cut from (px)
     d_latent: int = 512
     mapping_layers: int = 8
     mapping_lr_mul: float = 1.0      # the mapping net is slowed by its own lr (train.lr_mapping) instead
@@ -30,6 +31,9 @@ class ModelConfig:
     d_channel_max: int = 256
     num_classes: int = NUM_CLASSES
     d_output: str = "slog"           # "slog" or "linear"
+    d_seg_kind: str = "resnet"       # "resnet" or "multiscale_patch" (SemanticGAN's (image, mask) D)
+    d_seg_scales: int = 2            # scales of the multi-scale patch D_seg
+    d_seg_width: int = 32            # first-layer width of the patch D_seg
     slog_a: float = 2.0
     style_mixing_prob: float = 0.9
 
@@ -49,7 +53,18 @@ class LossConfig:
     vgg16_weights: str | None = None
     seg_stop_image_grad: bool = False  # SemanticGAN: D_seg's gradient does not reach the image branch
     r1_gamma: float = 0.0
+    r1_every: int = 1                # lazy R1 (StyleGAN2 §B): every N D steps, weighted by N
+    r1_on: str = "both"              # which discriminators get R1: "both", "rgb" or "seg"
     diffaugment: str = ""            # e.g. "color,translation,cutout"
+    adversarial: str = "cadv"        # D_rgb: "cadv" (cADV for D, unbalanced hinge for G) or "nonsaturating"
+    seg_adversarial: str | None = None  # D_seg's loss, same choices (None: as ``adversarial``)
+    # The mask-collapse guard (wastegan.gan.guard): straight-through hard masks into D_seg and the
+    # class-share anchor. Off in the paper's presets; on in the *_cpu presets.
+    collapse_guard: bool = False
+    share_anchor_weight: float = 1.0   # weight of the class-share anchor when the guard is on
+    share_ema: float = 0.99          # EMA of the real class shares the anchor pulls toward
+    clamp_images: bool = False       # straight-through clamp of generated images to [-1, 1] before D
+    seg_feature_matching_weight: float = 0.0  # SemanticGAN: L1 between D_seg features of generated and real
 
 
 @dataclasses.dataclass
@@ -59,11 +74,16 @@ class TrainConfig:
     lr_d: float = 1e-4
     lr_mapping: float = 1e-6
     betas: tuple[float, float] = (0.0, 0.99)
-    ema_decay: float = 0.997         # EMA generator used for sampling
+    ema_decay: float = 0.997         # EMA generator used for sampling (when ema_kimg is None)
+    ema_kimg: float | None = None    # EMA half-life in thousands of images (StyleGAN2-ADA); None = ema_decay
+    ema_rampup: float | None = None  # half-life at most this fraction of the images seen so far
     checkpoint_every: int = 500
     sample_every: int = 500
     sample_count: int = 8
     log_every: int = 10
+    metrics_every: int = 0           # metrics.jsonl + training.png every N steps (0 = off)
+    metrics_latents: int = 64        # fixed latents whose masks give the class shares
+    kid_samples: int = 256           # generated patches per KID measurement
 
 
 @dataclasses.dataclass
@@ -76,6 +96,21 @@ class GanConfig:
 
     def validate(self) -> GanConfig:
         m, lo, t = self.model, self.loss, self.train
+        if not 8 <= m.resolution <= m.scale:
+            raise ValueError(f"model.resolution (the patch size) must be in [8, model.scale={m.scale}], "
+                             f"got {m.resolution}")
+        if m.d_seg_kind not in ("resnet", "multiscale_patch"):
+            raise ValueError(f"model.d_seg_kind must be 'resnet' or 'multiscale_patch', got {m.d_seg_kind!r}")
+        for key in ("adversarial", "seg_adversarial"):
+            value = getattr(lo, key)
+            if value not in ("cadv", "nonsaturating") and not (key == "seg_adversarial" and value is None):
+                raise ValueError(f"loss.{key} must be 'cadv' or 'nonsaturating', got {value!r}")
+        if lo.r1_on not in ("both", "rgb", "seg"):
+            raise ValueError(f"loss.r1_on must be 'both', 'rgb' or 'seg', got {lo.r1_on!r}")
+        if lo.r1_every < 1:
+            raise ValueError(f"loss.r1_every must be >= 1, got {lo.r1_every}")
+        if not 0.0 <= lo.share_ema < 1.0:
+            raise ValueError(f"loss.share_ema must be in [0, 1), got {lo.share_ema}")
         if m.d_output not in ("slog", "linear"):
             raise ValueError(f"model.d_output must be 'slog' or 'linear', got {m.d_output!r}")
         if isinstance(m.slog_a, bool) or not isinstance(m.slog_a, (int, float)) or m.slog_a <= 0:
@@ -109,6 +144,11 @@ def load_preset(preset: str, overrides: dict[str, dict[str, Any]] | None = None)
 
 
 def config_from_dict(data: dict[str, Any], source: str = "checkpoint") -> GanConfig:
+    """A config saved in a checkpoint. One written before scale and crop were kept apart has no
+    ``model.scale``: its resolution was the frames' short side, so that is its scale."""
+    model = data.get("model") if isinstance(data, dict) else None
+    if isinstance(model, dict) and "scale" not in model and "resolution" in model:
+        data = {**data, "model": {**model, "scale": model["resolution"]}}
     return from_dict(GanConfig, data, source).validate()
 
 

@@ -114,3 +114,64 @@ class Discriminator(nn.Module):
         if self.output == "slog":
             x = slog(x, self.slog_a)
         return (x, features) if return_features else x
+
+
+class PatchDiscriminator(nn.Module):
+    """A PatchGAN (pix2pix §3.2.2): strided 4x4 convs, each score judging one receptive-field patch.
+
+    (B, in_channels, H, W) -> patch scores (B, H/8 · W/8) and the per-layer features.
+    """
+
+    def __init__(self, in_channels: int, width: int = 64, layers: int = 3):
+        super().__init__()
+        convs, ch = [], in_channels
+        for i in range(layers):
+            out = min(width * 2 ** i, 8 * width)
+            convs.append(EqualConv2d(ch, out, 4, stride=2, padding=1, activation=True))
+            ch = out
+        self.convs = nn.ModuleList(convs)
+        self.score = EqualConv2d(ch, 1, 3, padding=1)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        features = []
+        for conv in self.convs:
+            x = conv(x)
+            features.append(x)
+        return self.score(x).flatten(1), features
+
+
+class MultiScalePatchDiscriminator(nn.Module):
+    """SemanticGAN's (image, mask) discriminator: PatchGANs at ``scales`` resolutions (pix2pixHD §3.2),
+    the input average-pooled by 2 between scales. Scores of all patches of all scales, concatenated:
+    (B, N); every loss here averages over them, so each patch counts as one judgement."""
+
+    def __init__(self, resolution: int, in_channels: int, width: int = 64, scales: int = 2, layers: int = 3,
+                 output: str = "linear", slog_a: float = 2.0):
+        super().__init__()
+        if output not in OUTPUTS:
+            raise ValueError(f"discriminator output must be one of {OUTPUTS}, got {output!r}")
+        if resolution // 2 ** (scales - 1) < 2 ** layers:
+            raise ValueError(f"a {scales}-scale patch discriminator needs resolution >= {2 ** (layers + scales - 1)}, "
+                             f"got {resolution}")
+        self.resolution = resolution
+        self.in_channels = in_channels
+        self.output = output
+        self.slog_a = float(slog_a)
+        self.heads = nn.ModuleList(PatchDiscriminator(in_channels, width, layers) for _ in range(scales))
+
+    def forward(self, x: torch.Tensor, return_features: bool = False):
+        if x.ndim != 4 or x.shape[1] != self.in_channels or x.shape[-1] != self.resolution:
+            raise ValueError(f"discriminator expects (B, {self.in_channels}, {self.resolution}, {self.resolution}), "
+                             f"got {tuple(x.shape)}")
+        scores, features = [], []
+        x = x.contiguous(memory_format=torch.channels_last)
+        for i, head in enumerate(self.heads):
+            if i:
+                x = F.avg_pool2d(x, 2)
+            s, f = head(x)
+            scores.append(s)
+            features += f
+        out = torch.cat(scores, dim=1)
+        if self.output == "slog":
+            out = slog(out, self.slog_a)
+        return (out, features) if return_features else out

@@ -85,7 +85,9 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
         "tool_version": __version__,
         "classes": {str(i): name for i, name in enumerate(CLASS_NAMES)},
         "ignore_index": 255,
-        "image_size": cfg.model.resolution,
+        # A patch set: crop² patches at short-side scale (wastegan.data.loader), read as they are.
+        "scale": cfg.model.scale,
+        "crop": cfg.model.resolution,
         "generation": {**identity, "n": n_total, "checkpoint": str(checkpoint.resolve()),
                        "checkpoint_step": info["step"], "preset": info["preset"], "training_seed": info["seed"],
                        "generator": "ema", "name_pattern": "gan_{index:06d}"},

@@ -43,8 +43,10 @@ def unbalanced_hinge(d_fake: torch.Tensor, d_real: torch.Tensor, alpha: float = 
 
 
 def r1_penalty(d_real: torch.Tensor, real_input: torch.Tensor) -> torch.Tensor:
-    """R1 = E[||grad_x D(x_R)||^2] (multiply by gamma / 2); ``real_input`` must require grad."""
-    (grad,) = torch.autograd.grad(d_real.sum(), real_input, create_graph=True)
+    """R1 = E[||grad_x D(x_R)||^2] (multiply by gamma / 2); ``real_input`` must require grad. A patch
+    discriminator's scores (B, N) count as one score per sample, their mean over the patches."""
+    score = d_real.flatten(1).mean(1) if d_real.ndim > 1 else d_real
+    (grad,) = torch.autograd.grad(score.sum(), real_input, create_graph=True)
     return grad.pow(2).flatten(1).sum(1).mean()
 
 

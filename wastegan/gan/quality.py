@@ -22,10 +22,16 @@ vector is scaled to norm sqrt(d) (``normalize_features``); xᵀy/d is then the c
 kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
 network's arbitrary activation scale.
 
-Images enter the network as GAN training sees the real data: short side resized to the GAN's
-resolution, a seeded random square crop and flip, then resized to the segmenter's ``image_size`` and
-normalised like its input. Numbers are comparable only under the same feature network, resolution
-and real set; the output records all three.
+Images enter the network as GAN training sees the real data: frames with their short side resized to
+the GAN's scale, a seeded random crop² patch and flip (generated patches as they are), normalised like
+the segmenter's input and, when the segmenter's scale differs from the GAN's, zoomed by the ratio of the
+two. Numbers are comparable only under the same feature network, scale, crop and real set; the output
+records them.
+
+Pair consistency measures whether a generated mask belongs to its own image: a segmenter trained on real
+frames only labels the generated image, and the mIoU between its labels and the generated mask is
+reported beside the same segmenter's mIoU on real test patches of the same scale and size (the ceiling a
+perfectly consistent generator would reach).
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from wastegan.data.layout import list_frames, read_image, read_meta
+from wastegan.data.layout import list_frames, read_image, read_mask, read_meta
 from wastegan.data.loader import resize_short_side
 
 DEFAULT_SUBSETS = 100
@@ -116,28 +122,29 @@ class SegmenterFeatures:
             "network": f"encoder of the {seg.arch} / {seg.encoder} segmenter {self.checkpoint}",
             "layer": "deepest encoder stage, global average pooled",
             "checkpoint": str(self.checkpoint.resolve()), "arch": seg.arch, "encoder": seg.encoder,
-            "image_size": seg.image_size, "feature_dim": self.feature_dim,
+            "scale": seg.scale, "crop": seg.crop, "feature_dim": self.feature_dim,
             "trained_on": {"real": data.get("real"), "synthetic": data.get("synthetic"), "ratio": data.get("ratio")},
             "val_miou": seg.meta.get("val_miou"),
         }
 
     @torch.inference_mode()
-    def __call__(self, images: np.ndarray) -> np.ndarray:
-        """(N, H, W, 3) uint8 -> (N, d) float64."""
+    def __call__(self, images: np.ndarray, image_scale: int | None = None) -> np.ndarray:
+        """(N, H, W, 3) uint8 patches at short-side scale ``image_scale`` (None: the segmenter's) -> (N, d)."""
         from wastegan.seg.infer import normalize
 
         seg = self.segmenter
+        zoom = 1.0 if image_scale is None else seg.scale / image_scale
         out = []
         for start in range(0, len(images), self.batch):
             x = torch.from_numpy(np.ascontiguousarray(images[start:start + self.batch]))
             x = x.permute(0, 3, 1, 2).float().div_(255.0)  # (B, 3, H, W) in [0, 1]
-            if x.shape[-2:] != (seg.image_size, seg.image_size):
-                x = F.interpolate(x, size=(seg.image_size, seg.image_size), mode="bilinear", align_corners=False,
-                                  antialias=True)
+            if zoom != 1.0:
+                size = tuple(max(8, round(d * zoom)) for d in x.shape[-2:])
+                x = F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)
             x = normalize(x, seg.mean, seg.std)
-            pad = (-seg.image_size) % 32  # smp encoders downsample by 32
-            if pad:
-                x = F.pad(x, (0, pad, 0, pad), mode="replicate")
+            pad_h, pad_w = (-x.shape[-2]) % 32, (-x.shape[-1]) % 32  # smp encoders downsample by 32
+            if pad_h or pad_w:
+                x = F.pad(x, (0, pad_w, 0, pad_h), mode="replicate")
             deepest = seg.model.encoder(x)[-1]  # (B, d, h, w)
             out.append(deepest.mean(dim=(2, 3)).double().cpu().numpy())
         features = np.concatenate(out)
@@ -147,81 +154,153 @@ class SegmenterFeatures:
 
 # --- the image sets ---------------------------------------------------------------------------------
 
-def dataset_crops(root: str | os.PathLike, split: str, resolution: int, n: int | None, seed: int) -> np.ndarray:
-    """Up to ``n`` frames of ROOT/SPLIT (a seeded subset when there are more), each short-side resized
-    to ``resolution`` with a seeded random resolution² crop and horizontal flip: (N, R, R, 3) uint8."""
+def dataset_crops(root: str | os.PathLike, split: str, scale: int, crop: int, n: int | None, seed: int,
+                  with_masks: bool = False):
+    """Up to ``n`` frames of ROOT/SPLIT (a seeded subset when there are more), each short-side resized to
+    ``scale`` (patch sets as stored) with a seeded random crop² patch and horizontal flip:
+    (N, crop, crop, 3) uint8, and with ``with_masks`` also the (N, crop, crop) uint8 masks."""
+    from wastegan.data.loader import patch_set_scale
+
     frames = list_frames(root, split)
+    patches = patch_set_scale(read_meta(root)) is not None
     rng = np.random.default_rng(seed)
     if n is not None and n < len(frames):
         frames = [frames[i] for i in sorted(rng.choice(len(frames), n, replace=False))]
-    crops = []
+    crops, masks = [], []
     for frame in frames:
-        image = resize_short_side(read_image(frame.image), resolution)
+        image, mask = read_image(frame.image), read_mask(frame.mask) if with_masks else None
+        if not patches:
+            image = resize_short_side(image, scale)
+            mask = resize_short_side(mask, scale, nearest=True) if with_masks else None
         h, w = image.shape[:2]
-        top, left = int(rng.integers(0, h - resolution + 1)), int(rng.integers(0, w - resolution + 1))
-        crop = image[top:top + resolution, left:left + resolution]
-        crops.append(crop[:, ::-1] if rng.random() < 0.5 else crop)
-    return np.stack(crops)
+        if min(h, w) < crop:
+            raise ValueError(f"{frame.image}: {w}x{h} at scale {scale} is smaller than the crop {crop}")
+        top, left = int(rng.integers(0, h - crop + 1)), int(rng.integers(0, w - crop + 1))
+        flip = rng.random() < 0.5
+        image = image[top:top + crop, left:left + crop]
+        crops.append(image[:, ::-1] if flip else image)
+        if with_masks:
+            mask = mask[top:top + crop, left:left + crop]
+            masks.append(mask[:, ::-1] if flip else mask)
+    return (np.stack(crops), np.stack(masks)) if with_masks else np.stack(crops)
+
+
+def generator_samples(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 16
+                      ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``n`` image/mask pairs of a GAN training checkpoint's EMA generator (sample i as in ``gan generate``)."""
+    from wastegan.gan.generate import load_generator
+    from wastegan.gan.sampling import render_samples
+
+    g, cfg, info = load_generator(checkpoint)
+    pairs = [render_samples(g, seed, list(range(s, min(n, s + batch)))) for s in range(0, n, batch)]
+    images, masks = np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+    return images, masks, {"scale": cfg.model.scale, "crop": cfg.model.resolution, **info}
 
 
 def generator_images(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 16) -> tuple[np.ndarray, dict]:
     """``n`` images of a GAN training checkpoint's EMA generator (sample i as in ``gan generate``)."""
-    from wastegan.gan.generate import load_generator
-    from wastegan.gan.sampling import render_samples
-
     if n < 2:
         raise ValueError(f"--n must be >= 2 for KID, got {n}")
-    g, cfg, info = load_generator(checkpoint)
-    images = [render_samples(g, seed, list(range(s, min(n, s + batch))))[0] for s in range(0, n, batch)]
-    return np.concatenate(images), {"resolution": cfg.model.resolution, **info}
+    images, _, info = generator_samples(checkpoint, n, seed, batch)
+    return images, info
 
 
-def synthetic_resolution(root: str | os.PathLike) -> int | None:
-    from wastegan.seg.data import recorded_resolution
+def synthetic_scale(root: str | os.PathLike) -> tuple[int, int] | None:
+    """(scale, crop) a generated set records, or None."""
+    from wastegan.data.loader import patch_set_scale
 
-    return recorded_resolution(read_meta(root))
+    return patch_set_scale(read_meta(root))
+
+
+def _fake_set(checkpoint, synthetic_root, synthetic_split: str, n: int | None, seed: int, with_masks: bool):
+    """The generated side of a comparison: images (and masks), its description, and its (scale, crop)."""
+    if (checkpoint is None) == (synthetic_root is None):
+        raise ValueError("give exactly one of --checkpoint (a GAN checkpoint) or --synthetic (a dataset root)")
+    if checkpoint is not None:
+        images, masks, info = generator_samples(checkpoint, n or DEFAULT_SUBSET_SIZE, seed)
+        fake = {"kind": "gan_checkpoint", "checkpoint": str(Path(checkpoint).resolve()), "sample_seed": seed,
+                "step": info["step"], "preset": info["preset"]}
+        return images, masks, fake, (info["scale"], info["crop"])
+    meta = read_meta(synthetic_root)
+    fake = {"kind": "dataset", "root": str(synthetic_root), "split": synthetic_split,
+            "source": meta.get("source"), "preset": (meta.get("generation") or {}).get("preset"),
+            "step": (meta.get("generation") or {}).get("checkpoint_step")}
+    return None, None, fake, synthetic_scale(synthetic_root)
 
 
 def measure_kid(*, real_root: str | os.PathLike, features: str | os.PathLike,
                 checkpoint: str | os.PathLike | None = None, synthetic_root: str | os.PathLike | None = None,
                 real_split: str = "test", synthetic_split: str = "train", n: int | None = 1000, seed: int = 0,
-                resolution: int | None = None, n_subsets: int = DEFAULT_SUBSETS,
+                scale: int | None = None, crop: int | None = None, n_subsets: int = DEFAULT_SUBSETS,
                 subset_size: int = DEFAULT_SUBSET_SIZE, batch: int = 32) -> dict[str, Any]:
-    """KID between ROOT/real_split and a GAN checkpoint's samples or a dataset split; the result dict
-    records the feature network, resolution, sets and seeds."""
-    if (checkpoint is None) == (synthetic_root is None):
-        raise ValueError("give exactly one of --checkpoint (a GAN checkpoint) or --synthetic (a dataset root)")
+    """KID between patches of ROOT/real_split and a GAN checkpoint's samples or a dataset split; the result
+    dict records the feature network, scale, crop, sets and seeds."""
     if n is not None and n < 2:
         raise ValueError(f"--n must be >= 2 for KID, got {n}")
     net = SegmenterFeatures(features, batch=batch)
-    if checkpoint is not None:
-        fake_images, info = generator_images(checkpoint, n or DEFAULT_SUBSET_SIZE, seed)
-        fake = {"kind": "gan_checkpoint", "checkpoint": str(Path(checkpoint).resolve()), "sample_seed": seed,
-                "step": info["step"], "preset": info["preset"]}
-        gan_resolution = info["resolution"]
-    else:
-        gan_resolution = synthetic_resolution(synthetic_root)
-        meta = read_meta(synthetic_root)
-        fake = {"kind": "dataset", "root": str(synthetic_root), "split": synthetic_split,
-                "source": meta.get("source"), "preset": (meta.get("generation") or {}).get("preset"),
-                "step": (meta.get("generation") or {}).get("checkpoint_step")}
-        fake_images = None
-    resolution = resolution or gan_resolution or net.segmenter.image_size
+    fake_images, _, fake, recorded = _fake_set(checkpoint, synthetic_root, synthetic_split, n, seed, False)
+    scale = scale or (recorded[0] if recorded else net.segmenter.scale)
+    crop = crop or (recorded[1] if recorded else net.segmenter.crop)
     if fake_images is None:
-        fake_images = dataset_crops(synthetic_root, synthetic_split, resolution, n, seed + 1)
-    elif fake_images.shape[1] != resolution:
-        fake_images = np.stack([resize_short_side(im, resolution) for im in fake_images])
-    real_images = dataset_crops(real_root, real_split, resolution, n, seed)
-    real_features, fake_features = normalize_features(net(real_images)), normalize_features(net(fake_images))
+        fake_images = dataset_crops(synthetic_root, synthetic_split, scale, crop, n, seed + 1)
+    real_images = dataset_crops(real_root, real_split, scale, crop, n, seed)
+    real_features = normalize_features(net(real_images, scale))
+    fake_features = normalize_features(net(fake_images, scale))
     result = kernel_inception_distance(real_features, fake_features, n_subsets, subset_size, seed)
     return {
         **result,
         "definition": KID_DEFINITION,
         "feature_scaling": {"rule": "each feature vector scaled to norm sqrt(d): the kernel acts on cosine "
                                     "similarities"},
-        "resolution": int(resolution),
+        "scale": int(scale), "crop": int(crop),
         "seed": seed,
         "real": {"root": str(real_root), "split": real_split},
         "fake": fake,
         "features": net.describe(),
+    }
+
+
+def patch_miou(segmenter, images: np.ndarray, masks: np.ndarray) -> dict[str, Any]:
+    """mIoU (and per-class IoU) between ``masks`` and the segmenter's labels of ``images`` (patches at its scale)."""
+    from wastegan.classes import CLASS_NAMES
+    from wastegan.seg.metrics import ConfusionMatrix
+
+    cm = ConfusionMatrix(len(CLASS_NAMES))
+    logits = segmenter.predict_patches(images)
+    for pred, mask in zip(logits.argmax(1), masks):
+        cm.update(pred.astype(np.uint8), mask)
+    summary = cm.summary(CLASS_NAMES)
+    return {"miou": summary["miou"], "iou": summary["iou"]}
+
+
+def measure_pair_consistency(*, real_root: str | os.PathLike, segmenter: str | os.PathLike,
+                             checkpoint: str | os.PathLike | None = None,
+                             synthetic_root: str | os.PathLike | None = None, real_split: str = "test",
+                             synthetic_split: str = "train", n: int | None = 1000, seed: int = 0) -> dict[str, Any]:
+    """Pair consistency (module docstring): the real-only segmenter's mIoU against the generated masks of
+    the generated images, and its mIoU on real ``real_split`` patches of the same scale and size."""
+    from wastegan.seg import Segmenter
+
+    seg = Segmenter.load(segmenter)
+    images, masks, fake, recorded = _fake_set(checkpoint, synthetic_root, synthetic_split, n, seed, True)
+    if recorded is None:
+        raise ValueError(f"{synthetic_root}: records no scale and crop; pair consistency needs a generated set")
+    scale, crop = recorded
+    if scale != seg.scale:
+        raise ValueError(f"{segmenter}: segmenter at scale {seg.scale}, generated pairs at scale {scale}; use a "
+                         f"segmenter trained at the GAN's scale")
+    if images is None:
+        images, masks = dataset_crops(synthetic_root, synthetic_split, scale, crop, n, seed + 1, with_masks=True)
+    real_images, real_masks = dataset_crops(real_root, real_split, scale, crop, n, seed, with_masks=True)
+    generated = patch_miou(seg, images, masks)
+    real = patch_miou(seg, real_images, real_masks)
+    return {
+        "pair_consistency_miou": generated["miou"], "pair_consistency_iou": generated["iou"],
+        "real_patch_miou": real["miou"], "real_patch_iou": real["iou"],
+        "ratio_to_real": (generated["miou"] / real["miou"]) if real["miou"] else None,
+        "definition": "mIoU between generated masks and the labels a real-only segmenter gives the generated "
+                      "images, beside that segmenter's mIoU on real patches of the same scale and size",
+        "scale": scale, "crop": crop, "n_generated": int(len(images)), "n_real": int(len(real_images)),
+        "seed": seed, "real": {"root": str(real_root), "split": real_split}, "fake": fake,
+        "segmenter": str(Path(segmenter).resolve()),
     }

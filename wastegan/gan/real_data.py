@@ -1,7 +1,8 @@
 """Real mini-batches for GAN training: labeled image/mask crops and optional unlabeled images.
 
-Labeled frames come from ``wastegan.data.SegmentationDataset(mode="random_crop")`` (short-side resize,
-random square crop, horizontal flip, nearest-neighbour masks). Unlabeled images (SemanticGAN's extra
+Labeled frames come from ``wastegan.data.SegmentationDataset(mode="random_crop")`` (short side resized
+to ``scale``, a random crop² patch, horizontal flip, nearest-neighbour masks): the patches a segmenter at
+the same scale trains on. Unlabeled images (SemanticGAN's extra
 data for D_rgb) get the same image treatment. The order of frames is a seeded permutation per epoch
 whose position is part of the checkpoint, so a resumed run sees exactly the batches it would have.
 """
@@ -16,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.data.layout import list_frames, read_image
-from wastegan.data.loader import SegmentationDataset, resize_short_side
+from wastegan.data.loader import SegmentationDataset, random_patch_box, resize_short_side
 
 
 class ShuffledBatches:
@@ -59,11 +60,11 @@ def one_hot_mask(mask: torch.Tensor, num_classes: int) -> torch.Tensor:
 
 
 class UnlabeledImages(torch.utils.data.Dataset):
-    """Images of ``ROOT/train/data`` (masks not needed), short-side resized, random crop + flip."""
+    """Images of ``ROOT/train/data`` (masks not needed), short side at ``scale``, random crop² + flip."""
 
-    def __init__(self, root: str | os.PathLike, image_size: int):
+    def __init__(self, root: str | os.PathLike, scale: int, crop: int):
         self.root = Path(root)
-        self.image_size = image_size
+        self.scale, self.crop = scale, crop
         self.frames = list_frames(self.root, "train", require_masks=False)
         self._cache: dict[int, np.ndarray] = {}
 
@@ -72,12 +73,11 @@ class UnlabeledImages(torch.utils.data.Dataset):
 
     def __getitem__(self, index: int) -> torch.Tensor:
         if index not in self._cache:
-            self._cache[index] = resize_short_side(read_image(self.frames[index].image), self.image_size)
+            self._cache[index] = resize_short_side(read_image(self.frames[index].image), self.scale)
         image = self._cache[index]
-        s = self.image_size
+        s = self.crop
         h, w = image.shape[:2]
-        top = int(torch.randint(0, h - s + 1, ()).item())
-        left = int(torch.randint(0, w - s + 1, ()).item())
+        top, left = random_patch_box(h, w, s)
         image = image[top:top + s, left:left + s]
         if torch.rand(()).item() < 0.5:
             image = image[:, ::-1]
@@ -87,12 +87,12 @@ class UnlabeledImages(torch.utils.data.Dataset):
 class RealBatches:
     """Labeled (and optionally unlabeled) real batches: images in [-1, 1], masks one-hot."""
 
-    def __init__(self, data_root: str | os.PathLike, resolution: int, batch_size: int, num_classes: int, seed: int,
-                 unlabeled_root: str | os.PathLike | None = None):
-        self.labeled = SegmentationDataset(data_root, "train", resolution, mode="random_crop")
+    def __init__(self, data_root: str | os.PathLike, scale: int, crop: int, batch_size: int, num_classes: int,
+                 seed: int, unlabeled_root: str | os.PathLike | None = None):
+        self.labeled = SegmentationDataset(data_root, "train", scale, mode="random_crop", crop=crop)
         self.num_classes = num_classes
         self.order = ShuffledBatches(len(self.labeled), batch_size, seed)
-        self.unlabeled = UnlabeledImages(unlabeled_root, resolution) if unlabeled_root else None
+        self.unlabeled = UnlabeledImages(unlabeled_root, scale, crop) if unlabeled_root else None
         self.unlabeled_order = (ShuffledBatches(len(self.unlabeled), batch_size, seed + 1)
                                 if self.unlabeled is not None else None)
 

@@ -1,14 +1,18 @@
 """WasteGAN training (WasteGAN §III-B and §IV-A): alternate discriminator and generator steps.
 
 Each step:
-  1. draw a real batch (random crops + flips, masks one-hot) and generate x_G = (image, mask) from z
-     (with style mixing);
-  2. D step: D_rgb on images and D_seg on image ⊕ mask, both with cADV (k), optional R1/DiffAugment;
+  1. draw a real batch (random crop² patches of frames at short side ``scale`` + flips, masks one-hot)
+     and generate x_G = (image, mask) from z (with style mixing);
+  2. D step: D_rgb on images and D_seg on image ⊕ mask, both with cADV (k) or the non-saturating loss,
+     optional (lazy) R1 and DiffAugment;
   3. G step on the same x_G against the updated discriminators:
-         L_G = L_h + w_p L_p + w_s L_s + w_imc L_imc,
-     L_h = w_rgb L_h(D_rgb) + w_seg L_h(D_seg) (unbalanced hinge, alpha); in the SemanticGAN baseline
-     D_seg's gradient does not reach the image branch;
-  4. update the EMA generator used for sampling.
+         L_G = L_h + w_p L_p + w_s L_s + w_imc L_imc [+ w_share L_share] [+ w_fm L_fm(D_seg)],
+     L_h = w_rgb L_h(D_rgb) + w_seg L_h(D_seg) (unbalanced hinge, alpha; or non-saturating); in the
+     SemanticGAN baseline D_seg's gradient does not reach the image branch;
+  4. update the EMA generator used for sampling (fixed decay, or a half-life in images with ramp-up).
+
+With ``loss.collapse_guard`` D_seg sees straight-through hard masks and L_share anchors the class shares
+(``wastegan.gan.guard``); with ``loss.clamp_images`` generated images reach the discriminators clamped.
 
 Adam, betas (0, 0.99), lr 1e-4 for the synthesis net and both discriminators, 1e-6 for the mapping
 net. A checkpoint holds everything needed to continue bit-for-bit: models, optimisers, EMA weights,
@@ -35,8 +39,9 @@ from wastegan.classes import colorize_mask
 from wastegan.config import save_yaml, to_dict
 from wastegan.gan.augment import diff_augment, parse_policy
 from wastegan.gan.config import GanConfig, config_from_dict
-from wastegan.gan.discriminator import Discriminator
+from wastegan.gan.discriminator import Discriminator, MultiScalePatchDiscriminator
 from wastegan.gan.generator import Generator, build_generator
+from wastegan.gan.guard import ClassShareAnchor, straight_through_clamp, straight_through_one_hot
 from wastegan.gan.losses import (
     ImageLabelCorrelationLoss,
     build_perceptual_backbone,
@@ -46,6 +51,7 @@ from wastegan.gan.losses import (
     sharpness_loss,
     unbalanced_hinge,
 )
+from wastegan.gan.monitor import TrainingMonitor
 from wastegan.gan.real_data import RealBatches
 from wastegan.gan.sampling import render_samples
 
@@ -57,10 +63,26 @@ class TrainingDiverged(FloatingPointError):
     """A loss became NaN/inf; the offending step was not applied."""
 
 
-def build_discriminators(cfg: GanConfig) -> tuple[Discriminator, Discriminator]:
+def build_discriminators(cfg: GanConfig) -> tuple[Discriminator, torch.nn.Module]:
     m = cfg.model
     common = dict(channel_base=m.d_channel_base, channel_max=m.d_channel_max, output=m.d_output, slog_a=m.slog_a)
-    return Discriminator(m.resolution, 3, **common), Discriminator(m.resolution, 3 + m.num_classes, **common)
+    d_rgb = Discriminator(m.resolution, 3, **common)
+    if m.d_seg_kind == "multiscale_patch":
+        d_seg = MultiScalePatchDiscriminator(m.resolution, 3 + m.num_classes, m.d_seg_width, m.d_seg_scales,
+                                             output=m.d_output, slog_a=m.slog_a)
+    else:
+        d_seg = Discriminator(m.resolution, 3 + m.num_classes, **common)
+    return d_rgb, d_seg
+
+
+def nonsaturating_d_loss(d_real: torch.Tensor, d_fake: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The logistic GAN loss for D (Goodfellow et al. 2014): (E[softplus(-D(x_R))], E[softplus(D(x_G))])."""
+    return torch.nn.functional.softplus(-d_real).mean(), torch.nn.functional.softplus(d_fake).mean()
+
+
+def nonsaturating_g_loss(d_fake: torch.Tensor) -> torch.Tensor:
+    """The non-saturating generator loss E[softplus(-D(x_G))]."""
+    return torch.nn.functional.softplus(-d_fake).mean()
 
 
 def _set_requires_grad(module: torch.nn.Module, flag: bool) -> None:
@@ -103,7 +125,8 @@ class GanTrainer:
     """Owns the models, optimisers, loss state and run folder of one GAN training run."""
 
     def __init__(self, cfg: GanConfig, data_root: str | Path, out: str | Path, seed: int = 0,
-                 unlabeled_root: str | Path | None = None, progress: bool = True):
+                 unlabeled_root: str | Path | None = None, progress: bool = True,
+                 kid_features: str | Path | None = None):
         self.cfg = cfg.validate()
         self.out = Path(out)
         self.seed = seed
@@ -114,7 +137,7 @@ class GanTrainer:
         torch.manual_seed(seed)
         random.seed(seed)
         np.random.seed(seed % 2**32)
-        self.real = RealBatches(data_root, m.resolution, t.batch_size, m.num_classes, seed, unlabeled_root)
+        self.real = RealBatches(data_root, m.scale, m.resolution, t.batch_size, m.num_classes, seed, unlabeled_root)
         self.g: Generator = build_generator(m)
         self.g_ema: Generator = copy.deepcopy(self.g).eval()
         _set_requires_grad(self.g_ema, False)
@@ -128,6 +151,13 @@ class GanTrainer:
         self.opt_d_seg = torch.optim.Adam(self.d_seg.parameters(), lr=t.lr_d, betas=betas)
         self.imc = ImageLabelCorrelationLoss(m.num_classes, lo.imc_bins, lo.imc_ema)
         self.augment = parse_policy(lo.diffaugment)
+        self.anchor = ClassShareAnchor(lo.share_ema)
+        self.kid_features = str(kid_features) if kid_features else None
+        self.monitor: TrainingMonitor | None = None
+        if t.metrics_every > 0:
+            self.monitor = TrainingMonitor(self.out, data_root, m.scale, m.resolution, seed, t.metrics_latents,
+                                           kid_features, t.kid_samples)
+        self.train_seconds = 0.0
         if lo.perceptual_weight > 0:
             self.perceptual_backbone, self.vgg, self.perceptual_note = build_perceptual_backbone(
                 lo.perceptual_backbone, lo.vgg16_weights)
@@ -164,9 +194,15 @@ class GanTrainer:
             "opt_d_rgb": self.opt_d_rgb.state_dict(),
             "opt_d_seg": self.opt_d_seg.state_dict(),
             "imc": self.imc.state_dict(),
+            "share_anchor": self.anchor.state_dict(),
             "real_batches": self.real.state_dict(),
             "rng": rng_state(),
             "history": self.history,
+            "metrics": self.monitor.state_dict() if self.monitor else [],
+            # the loss values since the last metrics line, so a resume between two lines averages the same steps
+            "metrics_window": self.monitor.window_state() if self.monitor else {},
+            "kid_features": self.kid_features,
+            "train_seconds": self.train_seconds,
         }
 
     def save_checkpoint(self) -> Path:
@@ -183,7 +219,8 @@ class GanTrainer:
         ckpt = load_checkpoint(Path(out) / CHECKPOINT_NAME)
         cfg = config_from_dict(ckpt["config"], f"{Path(out) / CHECKPOINT_NAME}: config")
         trainer = cls(cfg, data_root or ckpt["data_root"], out, ckpt["seed"],
-                      unlabeled_root if unlabeled_root is not None else ckpt["unlabeled_root"], progress)
+                      unlabeled_root if unlabeled_root is not None else ckpt["unlabeled_root"], progress,
+                      kid_features=ckpt.get("kid_features"))
         trainer.load_state_dict(ckpt)
         return trainer
 
@@ -196,9 +233,14 @@ class GanTrainer:
         self.opt_d_rgb.load_state_dict(ckpt["opt_d_rgb"])
         self.opt_d_seg.load_state_dict(ckpt["opt_d_seg"])
         self.imc.load_state_dict(ckpt["imc"])
+        if "share_anchor" in ckpt:
+            self.anchor.load_state_dict(ckpt["share_anchor"])
         self.real.load_state_dict(ckpt["real_batches"])
         self.step = int(ckpt["step"])
         self.history = list(ckpt["history"])
+        self.train_seconds = float(ckpt.get("train_seconds", 0.0))
+        if self.monitor is not None:
+            self.monitor.load_state_dict(ckpt.get("metrics", []), ckpt.get("metrics_window"))
         self.last_checkpoint_step = self.step
         set_rng_state(ckpt["rng"])
 
@@ -217,33 +259,58 @@ class GanTrainer:
                 + ", ".join(f"{k}={v}" for k, v in bad.items())
                 + f"; the step was not applied and training stopped. Last good checkpoint: {where}")
 
+    def _adversarial(self, which: str) -> str:
+        lo = self.cfg.loss
+        return lo.seg_adversarial or lo.adversarial if which == "seg" else lo.adversarial
+
+    def _d_losses(self, d_real: torch.Tensor, d_fake: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._adversarial(which) == "nonsaturating":
+            return nonsaturating_d_loss(d_real, d_fake)
+        return cadv_loss(d_real, d_fake, self.cfg.loss.k)
+
+    def _g_adversarial(self, d_fake: torch.Tensor, d_real: torch.Tensor, which: str) -> torch.Tensor:
+        if self._adversarial(which) == "nonsaturating":
+            return nonsaturating_g_loss(d_fake)
+        return unbalanced_hinge(d_fake, d_real, self.cfg.loss.alpha)
+
+    def _r1_applies(self, which: str) -> bool:
+        lo = self.cfg.loss
+        return lo.r1_gamma > 0 and lo.r1_on in ("both", which) and self.step % lo.r1_every == 0
+
     def train_step(self) -> dict[str, float]:
         cfg, lo = self.cfg, self.cfg.loss
         real = self.real.next()
         real_img, real_onehot = real["image"], real["onehot"]  # (B, 3, R, R) in [-1, 1], (B, C, R, R)
         z = torch.randn(real_img.shape[0], cfg.model.d_latent)
-        fake_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
+        raw_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
+        fake_img = straight_through_clamp(raw_img) if lo.clamp_images else raw_img
         fake_probs = torch.softmax(fake_logits, dim=1)
+        # What D_seg sees of the generated mask: straight-through hard masks under the collapse guard.
+        fake_mask = straight_through_one_hot(fake_probs) if lo.collapse_guard else fake_probs
 
         # 1) discriminators, on the detached fake batch
         _set_requires_grad(self.d_rgb, True)
         _set_requires_grad(self.d_seg, True)
+        r1_rgb, r1_seg = self._r1_applies("rgb"), self._r1_applies("seg")
         real_rgb_in = torch.cat([real_img, real["unlabeled"]]) if "unlabeled" in real else real_img
         real_seg_in = torch.cat([real_img, real_onehot], dim=1)
-        if lo.r1_gamma > 0:
+        if r1_rgb:
             real_rgb_in = real_rgb_in.detach().requires_grad_(True)
+        if r1_seg:
             real_seg_in = real_seg_in.detach().requires_grad_(True)
         d_real_rgb = self.d_rgb(self._d_input(real_rgb_in))
         d_fake_rgb = self.d_rgb(self._d_input(fake_img.detach()))
         d_real_seg = self.d_seg(self._d_input(real_seg_in))
-        d_fake_seg = self.d_seg(self._d_input(torch.cat([fake_img, fake_probs], dim=1).detach()))
-        rgb_real_term, rgb_fake_term = cadv_loss(d_real_rgb, d_fake_rgb, lo.k)
-        seg_real_term, seg_fake_term = cadv_loss(d_real_seg, d_fake_seg, lo.k)
+        d_fake_seg = self.d_seg(self._d_input(torch.cat([fake_img, fake_mask], dim=1).detach()))
+        rgb_real_term, rgb_fake_term = self._d_losses(d_real_rgb, d_fake_rgb, "rgb")
+        seg_real_term, seg_fake_term = self._d_losses(d_real_seg, d_fake_seg, "seg")
         loss_d_rgb = rgb_real_term + rgb_fake_term
         loss_d_seg = seg_real_term + seg_fake_term
-        if lo.r1_gamma > 0:
-            loss_d_rgb = loss_d_rgb + 0.5 * lo.r1_gamma * r1_penalty(d_real_rgb, real_rgb_in)
-            loss_d_seg = loss_d_seg + 0.5 * lo.r1_gamma * r1_penalty(d_real_seg, real_seg_in)
+        # Lazy R1 (StyleGAN2 §B): every r1_every steps, weighted by r1_every so its average is unchanged.
+        if r1_rgb:
+            loss_d_rgb = loss_d_rgb + 0.5 * lo.r1_gamma * lo.r1_every * r1_penalty(d_real_rgb, real_rgb_in)
+        if r1_seg:
+            loss_d_seg = loss_d_seg + 0.5 * lo.r1_gamma * lo.r1_every * r1_penalty(d_real_seg, real_seg_in)
         self._check_finite({"d_rgb": loss_d_rgb, "d_seg": loss_d_seg}, "discriminator")
         self.opt_d_rgb.zero_grad(set_to_none=True)
         self.opt_d_seg.zero_grad(set_to_none=True)
@@ -257,12 +324,14 @@ class GanTrainer:
         want_features = self.perceptual_backbone == "discriminator"
         g_fake_rgb, fake_features = self.d_rgb(self._d_input(fake_img), return_features=True)
         seg_image = fake_img.detach() if lo.seg_stop_image_grad else fake_img
-        g_fake_seg = self.d_seg(self._d_input(torch.cat([seg_image, fake_probs], dim=1)))
+        g_fake_seg, fake_seg_features = self.d_seg(self._d_input(torch.cat([seg_image, fake_mask], dim=1)),
+                                                   return_features=True)
         with torch.no_grad():
             g_real_rgb, real_features = self.d_rgb(self._d_input(real_img), return_features=True)
-            g_real_seg = self.d_seg(self._d_input(torch.cat([real_img, real_onehot], dim=1)))
-        loss_h = (lo.rgb_weight * unbalanced_hinge(g_fake_rgb, g_real_rgb, lo.alpha)
-                  + lo.seg_weight * unbalanced_hinge(g_fake_seg, g_real_seg, lo.alpha))
+            g_real_seg, real_seg_features = self.d_seg(self._d_input(torch.cat([real_img, real_onehot], dim=1)),
+                                                       return_features=True)
+        loss_h = (lo.rgb_weight * self._g_adversarial(g_fake_rgb, g_real_rgb, "rgb")
+                  + lo.seg_weight * self._g_adversarial(g_fake_seg, g_real_seg, "seg"))
         fake01, real01 = (fake_img + 1.0) * 0.5, (real_img + 1.0) * 0.5
         terms = {"g_h": loss_h}
         loss_g = loss_h
@@ -283,6 +352,17 @@ class GanTrainer:
             loss_imc = self.imc(fake01, fake_probs, real01, real_onehot)
             terms["g_imc"] = loss_imc
             loss_g = loss_g + lo.imc_weight * loss_imc
+        if lo.collapse_guard and lo.share_anchor_weight > 0:
+            loss_share = self.anchor(fake_mask, real_onehot)
+            terms["g_share"] = loss_share
+            loss_g = loss_g + lo.share_anchor_weight * loss_share
+        if lo.seg_feature_matching_weight > 0:
+            # SemanticGAN's form: element-wise L1 between the D_seg features of the generated and the real
+            # batch (unpaired samples), averaged over the layers.
+            loss_fm = sum(torch.nn.functional.l1_loss(f, r) for f, r in zip(fake_seg_features, real_seg_features))
+            loss_fm = loss_fm / len(fake_seg_features)
+            terms["g_fm"] = loss_fm
+            loss_g = loss_g + lo.seg_feature_matching_weight * loss_fm
         terms["g"] = loss_g
         self._check_finite(terms, "generator")
         self.opt_g.zero_grad(set_to_none=True)
@@ -291,15 +371,28 @@ class GanTrainer:
         self._update_ema()
         self.step += 1
 
+        with torch.no_grad():
+            clipped = (raw_img.detach().abs() > 1.0).float().mean()
         losses = {"d_rgb": loss_d_rgb, "d_seg": loss_d_seg, **terms,
                   "D_rgb_real": d_real_rgb.mean(), "D_rgb_fake": d_fake_rgb.mean(),
-                  "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean()}
+                  "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean(), "clipped": clipped}
         self.last_losses = {k: float(v.detach()) for k, v in losses.items()}
         return self.last_losses
 
+    def ema_beta(self) -> float:
+        """The EMA decay for this step: fixed, or from a half-life of ema_kimg thousand images, at most
+        ema_rampup x the images seen so far (StyleGAN2-ADA), so early samples are not stuck at init."""
+        t = self.cfg.train
+        if t.ema_kimg is None:
+            return t.ema_decay
+        ema_nimg = t.ema_kimg * 1000.0
+        if t.ema_rampup is not None:
+            ema_nimg = min(ema_nimg, (self.step + 1) * t.batch_size * t.ema_rampup)
+        return 0.5 ** (t.batch_size / max(ema_nimg, 1e-8))
+
     @torch.no_grad()
     def _update_ema(self) -> None:
-        decay = self.cfg.train.ema_decay
+        decay = self.ema_beta()
         for p_ema, p in zip(self.g_ema.parameters(), self.g.parameters()):
             p_ema.lerp_(p, 1.0 - decay)
         for b_ema, b in zip(self.g_ema.buffers(), self.g.buffers()):
@@ -325,14 +418,26 @@ class GanTrainer:
         self.out.mkdir(parents=True, exist_ok=True)
         save_yaml(self.cfg, self.out / "config.yaml")
         print(self.perceptual_note, file=sys.stderr)
+        if self.monitor is not None:
+            print(self.monitor.kid_note, file=sys.stderr)
         self.g.train()
         start, t0 = self.step, time.perf_counter()
+        seconds_before = self.train_seconds
         bar = tqdm(total=steps, initial=self.step, desc=f"gan {self.cfg.name}", disable=not self.progress,
                    dynamic_ncols=True)
         try:
             while self.step < steps:
                 losses = self.train_step()
+                self.train_seconds = seconds_before + time.perf_counter() - t0
                 bar.update(1)
+                if self.monitor is not None:
+                    self.monitor.observe(losses)
+                    if self.step % t.metrics_every == 0 or self.step == steps:
+                        rec = self.monitor.measure(self.g_ema, self.step, self.step * t.batch_size / 1000.0,
+                                                   self.train_seconds)
+                        bar.write(f"step {self.step}: contaminant share {rec['contaminant_share']:.3f} (real "
+                                  f"{rec['real_contaminant_share']:.3f}), max prob {rec['mean_max_prob']:.2f}"
+                                  + (f", KID {rec['kid']:.4f}" if "kid" in rec else ""))
                 bar.set_postfix({k: f"{losses[k]:.3f}" for k in ("d_rgb", "d_seg", "g") if k in losses})
                 if self.step % t.log_every == 0 or self.step == steps:
                     self.history.append({"step": self.step, **losses})
@@ -350,6 +455,9 @@ class GanTrainer:
             "checkpoint": str(self.checkpoint_path),
             "perceptual_backbone": self.perceptual_backbone, "perceptual_note": self.perceptual_note,
             "final_losses": self.last_losses, "seed": self.seed, "data_root": self.data_root,
+            "unlabeled_root": self.unlabeled_root, "kid_features": self.kid_features,
+            "train_seconds": self.train_seconds,
+            "final_metrics": self.monitor.records[-1] if self.monitor and self.monitor.records else None,
         }
         write_json(self.out / "summary.json", summary)
         return summary

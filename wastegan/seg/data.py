@@ -30,7 +30,7 @@ import torch
 
 from wastegan.classes import CLASS_NAMES, NUM_CLASSES
 from wastegan.data.layout import DatasetError, list_frames, read_image, read_meta
-from wastegan.data.loader import SegmentationDataset
+from wastegan.data.loader import SegmentationDataset, patch_set_scale
 from wastegan.data.stats import class_frequencies
 
 log = logging.getLogger(__name__)
@@ -131,31 +131,41 @@ def recorded_resolution(meta: dict[str, Any]) -> int | None:
     return None
 
 
-def check_synthetic_compatible(root: str | os.PathLike, image_size: int) -> None:
-    """Refuse a synthetic set whose scale does not match a segmenter trained at ``image_size``.
+def check_synthetic_compatible(root: str | os.PathLike, scale: int, crop: int) -> None:
+    """Refuse a synthetic set whose scale does not match a segmenter trained at ``scale`` / ``crop``.
 
-    A generated set records its resolution in meta.json; it must equal ``image_size`` (resampling GAN
-    samples would change their detail statistics and the scale the segmenter learns). A set without
-    such a record is treated as full frames under the scale convention; its frames must then be at
-    least ``image_size`` on the short side (no upsampling).
+    A generated set is a patch set: its meta.json records the ``scale`` its patches were learned at and
+    their size ``crop``; the scale must equal the segmenter's (resampling GAN samples would change the
+    scale the segmenter learns) and the patches must be at least the segmenter's crop. A set generated
+    under the former convention (a ``resolution`` that was the short side itself) is refused: it has no
+    scale of its own. A set with neither record holds whole frames and is read under the convention; its
+    frames must then be at least ``scale`` on the short side (no upsampling).
     """
     root = Path(root)
     frames = list_frames(root, SYNTHETIC_SPLIT)
     check_classes(root, CLASS_NAMES, "the segmenter")
-    resolution = recorded_resolution(read_meta(root))
-    if resolution is not None:
-        if resolution != image_size:
+    meta = read_meta(root)
+    patches = patch_set_scale(meta)
+    if patches is not None:
+        set_scale, set_crop = patches
+        if set_scale != scale:
             raise DatasetError(
-                f"{root / 'meta.json'}: synthetic set was generated at {resolution}x{resolution} but the segmenter "
-                f"trains at image_size {image_size}; generate at --resolution {image_size} or train with "
-                f"image_size {resolution}"
-            )
+                f"{root / 'meta.json'}: synthetic patches were generated at scale {set_scale} but the segmenter "
+                f"trains at scale {scale}; train the GAN at --scale {scale} or the segmenter at scale {set_scale}")
+        if set_crop < crop:
+            raise DatasetError(f"{root / 'meta.json'}: synthetic patches are {set_crop}² but the segmenter trains on "
+                               f"{crop}² crops; use crop <= {set_crop}")
         return
-    h, w = read_image(frames[0].image).shape[:2]
-    if min(h, w) < image_size:
+    resolution = recorded_resolution(meta)
+    if resolution is not None:
         raise DatasetError(
-            f"{frames[0].image}: synthetic frame is {w}x{h}, smaller than image_size {image_size} on its short side"
-        )
+            f"{root / 'meta.json'}: synthetic set generated at {resolution}x{resolution} under the former scale "
+            f"convention (no 'scale' and 'crop' recorded), so the scale of its patches is unknown; regenerate it "
+            f"with a GAN trained at --scale {scale}")
+    h, w = read_image(frames[0].image).shape[:2]
+    if min(h, w) < scale:
+        raise DatasetError(
+            f"{frames[0].image}: synthetic frame is {w}x{h}, smaller than scale {scale} on its short side")
 
 
 @dataclasses.dataclass
@@ -181,26 +191,32 @@ class TrainingData:
         }
 
 
-def build_training_data(real_root: str | os.PathLike, image_size: int, synthetic_root: str | os.PathLike | None = None,
-                        ratio: float = 0.0, seed: int = 0, weighting: str = "inverse_log") -> TrainingData:
-    """Real train split + the seeded synthetic sample, as random image_size² crops (see module docstring)."""
-    real = SegmentationDataset(real_root, "train", image_size, mode="random_crop")
+def build_training_data(real_root: str | os.PathLike, scale: int, synthetic_root: str | os.PathLike | None = None,
+                        ratio: float = 0.0, seed: int = 0, weighting: str = "inverse_log", crop: int | None = None,
+                        crops_per_frame: int = 1, scale_jitter: tuple[float, float] | None = None,
+                        focus_prob: float = 0.0) -> TrainingData:
+    """Real train split + the seeded synthetic sample, as random crop² patches at ``scale``, every frame and
+    every synthetic pair ``crops_per_frame`` times an epoch (see the module docstring)."""
+    crop = scale if crop is None else crop
+    patch_options = dict(crop=crop, scale_jitter=scale_jitter, focus_prob=focus_prob)
+    real = SegmentationDataset(real_root, "train", scale, mode="random_crop", **patch_options)
     check_classes(real_root, CLASS_NAMES, "the segmenter")
     freqs = class_frequencies(real_root, ("train",))["frequencies"]
     weights = class_weights([freqs[c] for c in CLASS_NAMES[:NUM_CLASSES]], weighting)
-    parts: list[torch.utils.data.Dataset] = [real]
+    repeat = list(range(len(real))) * crops_per_frame
+    parts: list[torch.utils.data.Dataset] = [torch.utils.data.Subset(real, repeat) if crops_per_frame > 1 else real]
     n_syn, unique, repeated = 0, 0, False
     if ratio and synthetic_root is None:
         raise ValueError(f"ratio {ratio} needs a synthetic set (--synthetic ROOT)")
     if synthetic_root is not None and synthetic_count(len(real), ratio) > 0:
-        check_synthetic_compatible(synthetic_root, image_size)
-        synthetic = SegmentationDataset(synthetic_root, SYNTHETIC_SPLIT, image_size, mode="random_crop")
+        check_synthetic_compatible(synthetic_root, scale, crop)
+        synthetic = SegmentationDataset(synthetic_root, SYNTHETIC_SPLIT, scale, mode="random_crop", **patch_options)
         indices, repeated = sample_synthetic(len(synthetic), len(real), ratio, seed)
         n_syn, unique = len(indices), len(set(indices.tolist()))
         if repeated:
             log.warning("synthetic set %s has %d frames < %d requested (ratio %g x %d real): sampling with "
                         "replacement (each frame used %d-%d times)", synthetic_root, len(synthetic), n_syn, ratio,
                         len(real), n_syn // len(synthetic), -(-n_syn // len(synthetic)))
-        parts.append(torch.utils.data.Subset(synthetic, indices.tolist()))
+        parts.append(torch.utils.data.Subset(synthetic, indices.tolist() * crops_per_frame))
     dataset = parts[0] if len(parts) == 1 else torch.utils.data.ConcatDataset(parts)
     return TrainingData(dataset, len(real), n_syn, unique, repeated, freqs, weights)

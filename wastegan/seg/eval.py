@@ -1,6 +1,8 @@
 """Evaluate a segmenter checkpoint on one split: full frames at native size through ``Segmenter.predict``,
 one confusion matrix over the whole split, IoU per class, mIoU over the 5 classes, pixel accuracy
-(see ``wastegan.seg.metrics`` for the conventions). Results as JSON plus a Markdown table.
+(see ``wastegan.seg.metrics`` for the conventions), and the expected calibration error of the softmax
+with the checkpoint's temperature and without it (``wastegan.seg.calibration``). Results as JSON plus a
+Markdown table.
 """
 
 from __future__ import annotations
@@ -10,11 +12,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import torch
 from tqdm.auto import tqdm
 
 from wastegan.atomic import write_json, write_text
 from wastegan.classes import IGNORE_INDEX
 from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
+from wastegan.seg.calibration import CalibrationStats
 from wastegan.seg.data import check_classes
 from wastegan.seg.infer import Segmenter
 from wastegan.seg.metrics import ConfusionMatrix
@@ -28,6 +32,7 @@ def evaluate(checkpoint: str | os.PathLike | Segmenter, data: str | os.PathLike,
     frames = list_frames(data, split)  # a missing or empty split is a DatasetError naming the folder
     check_classes(data, seg.classes, "the checkpoint")
     cm = ConfusionMatrix(seg.num_classes)
+    calibrated, uncalibrated = CalibrationStats(), CalibrationStats()
     t0 = time.perf_counter()
     for frame in tqdm(frames, desc=f"eval {split}", unit="frame", disable=not progress):
         rgb, mask = read_image(frame.image), read_mask(frame.mask)
@@ -37,15 +42,21 @@ def evaluate(checkpoint: str | os.PathLike | Segmenter, data: str | os.PathLike,
         if labeled.size and int(labeled.max()) >= seg.num_classes:
             raise DatasetError(f"{frame.mask}: class id {int(labeled.max())} but the checkpoint has "
                                f"{seg.num_classes} classes ({', '.join(seg.classes)})")
-        labels, _ = seg.predict(rgb)
+        labels, logits = seg.predict(rgb)
         cm.update(labels, mask)
+        logits, target = torch.from_numpy(logits), torch.from_numpy(mask.astype("int64"))
+        calibrated.update(torch.softmax(logits, 0), target)
+        uncalibrated.update(torch.softmax(logits * seg.temperature, 0), target)
     seconds = time.perf_counter() - t0
     result = {
         "checkpoint": str(getattr(seg, "path", "")),
-        "arch": seg.arch, "encoder": seg.encoder, "image_size": seg.image_size,
+        "arch": seg.arch, "encoder": seg.encoder, "scale": seg.scale, "crop": seg.crop,
         "data": str(data), "split": split, "frames": len(frames),
         "ms_per_frame": 1000.0 * seconds / len(frames),
         **cm.summary(seg.classes),
+        "temperature": seg.temperature,
+        "ece": calibrated.ece(), "ece_uncalibrated": uncalibrated.ece(),
+        "reliability": calibrated.summary()["reliability"],
     }
     if out is not None:
         out = Path(out)
@@ -70,6 +81,8 @@ def markdown_table(result: dict[str, Any]) -> str:
     lines += [
         f"| **mIoU** ({result['classes_in_mean']} classes) | **{_fmt(result['miou'])}** |",
         f"| pixel accuracy | {_fmt(result['pixel_accuracy'])} |",
+        f"| ECE (temperature {result['temperature']:.3f}) | {_fmt(result['ece'])} |",
+        f"| ECE without temperature | {_fmt(result['ece_uncalibrated'])} |",
         "",
         "IoU n/a: class neither in the ground truth nor predicted (left out of the mean).",
         "",

@@ -4,12 +4,16 @@
     labels, logits = seg.predict(rgb)      # rgb (H, W, 3) uint8 -> (H, W) uint8, (C, H, W) float32
 
 Scale convention (DESIGN.md): the frame is resized so that its short side equals the checkpoint's
-``image_size``, normalised, padded (edge replication, bottom/right) to a multiple of the encoder's
-output stride, run through the network; the padding is cropped off the logits, which are resized back
-to the native frame size bilinearly; labels are their argmax.
+``scale``, normalised, padded (edge replication, bottom/right) to a multiple of the encoder's output
+stride and run whole through the network (fully convolutional; training used ``crop``² patches at the
+same scale); the padding is cropped off the logits, which are divided by the checkpoint's softmax
+temperature (fitted on validation frames, so softmax(logits) is a calibrated probability) and resized
+back to the native frame size bilinearly; labels are their argmax.
 
-Checkpoint file (``format: wastegan-segmenter``): arch, encoder, classes, num_classes, image_size,
-normalisation, output_stride, state_dict, plus provenance (data, ratio, seed, val mIoU, config).
+Checkpoint file (``format: wastegan-segmenter``, version 2): arch, encoder, classes, num_classes, scale,
+crop, calibration (temperature, ECE before/after on val), normalisation, output_stride, state_dict,
+plus provenance (data, ratio, seed, val mIoU, config). Version-1 checkpoints (one ``image_size`` that
+was both the short side and the crop) are refused with a message saying why.
 """
 
 from __future__ import annotations
@@ -25,12 +29,12 @@ import torch.nn.functional as F
 from wastegan.classes import IGNORE_INDEX
 
 CHECKPOINT_FORMAT = "wastegan-segmenter"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 TRAIN_STATE_FORMAT = "wastegan-segmenter-train-state"
 # ImageNet statistics: the input normalisation smp encoders are built around (and pretrained with).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-REQUIRED_KEYS = ("arch", "encoder", "classes", "num_classes", "image_size", "normalization", "state_dict")
+REQUIRED_KEYS = ("arch", "encoder", "classes", "num_classes", "scale", "crop", "normalization", "state_dict")
 
 
 class CheckpointError(ValueError):
@@ -69,8 +73,9 @@ def argmax_channels(logits: torch.Tensor) -> torch.Tensor:
 
 
 def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: str,
-                    classes: list[str] | tuple[str, ...], image_size: int, output_stride: int,
-                    mean=IMAGENET_MEAN, std=IMAGENET_STD, provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+                    classes: list[str] | tuple[str, ...], scale: int, crop: int, output_stride: int,
+                    mean=IMAGENET_MEAN, std=IMAGENET_STD, provenance: dict[str, Any] | None = None,
+                    calibration: dict[str, Any] | None = None) -> dict[str, Any]:
     """The dict ``Segmenter.load`` reads (only builtins and tensors, so ``weights_only`` loading works)."""
     return {
         "format": CHECKPOINT_FORMAT,
@@ -80,7 +85,9 @@ def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: 
         "classes": list(classes),
         "num_classes": len(classes),
         "ignore_index": IGNORE_INDEX,
-        "image_size": int(image_size),
+        "scale": int(scale),
+        "crop": int(crop),
+        "calibration": calibration,
         "output_stride": int(output_stride),
         "normalization": {"input": "rgb / 255", "mean": list(mean), "std": list(std)},
         "state_dict": {k: v.detach().cpu().clone() for k, v in state_dict.items()},
@@ -101,6 +108,11 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{path}: this is a training state for --resume; load best.pt from the run folder")
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a wastegan segmenter checkpoint (no format '{CHECKPOINT_FORMAT}')")
+    if "scale" not in ckpt and "image_size" in ckpt:
+        raise CheckpointError(
+            f"{path}: a version-1 segmenter checkpoint (image_size {ckpt['image_size']}: frames shrunk to that "
+            f"short side, where small contaminants are a few pixels); this version keeps scale and crop apart "
+            f"and stores a calibration, so retrain it with 'wastegan seg train'")
     missing = [k for k in REQUIRED_KEYS if k not in ckpt]
     if missing:
         raise CheckpointError(f"{path}: segmenter checkpoint lacks {', '.join(missing)}")
@@ -120,7 +132,10 @@ class Segmenter:
         self.encoder: str = meta["encoder"]
         self.classes: list[str] = list(meta["classes"])
         self.num_classes: int = int(meta["num_classes"])
-        self.image_size: int = int(meta["image_size"])
+        self.scale: int = int(meta["scale"])
+        self.crop: int = int(meta["crop"])
+        calibration = meta.get("calibration") or {}
+        self.temperature: float = float(calibration.get("temperature", 1.0))
         self.output_stride: int = int(meta.get("output_stride", 32))
         self.mean = tuple(meta["normalization"]["mean"])
         self.std = tuple(meta["normalization"]["std"])
@@ -141,21 +156,39 @@ class Segmenter:
         return seg
 
     def __repr__(self) -> str:
-        return (f"Segmenter(arch={self.arch!r}, encoder={self.encoder!r}, image_size={self.image_size}, "
-                f"classes={self.num_classes})")
+        return (f"Segmenter(arch={self.arch!r}, encoder={self.encoder!r}, scale={self.scale}, crop={self.crop}, "
+                f"temperature={self.temperature:.3f}, classes={self.num_classes})")
+
+    @torch.inference_mode()
+    def predict_patches(self, patches: np.ndarray, batch: int = 32) -> np.ndarray:
+        """Calibrated logits (N, C, h, w) for patches (N, h, w, 3) uint8 that are already at this model's
+        scale (e.g. GAN samples of the same scale, or crops of frames resized to it): no resizing."""
+        patches = np.asarray(patches)
+        if patches.ndim != 4 or patches.shape[3] != 3 or patches.dtype != np.uint8:
+            raise ValueError(f"predict_patches expects (N, h, w, 3) uint8, got {patches.dtype} {patches.shape}")
+        out = []
+        for start in range(0, len(patches), batch):
+            x = torch.from_numpy(np.ascontiguousarray(patches[start:start + batch])).to(self.device)
+            x = x.permute(0, 3, 1, 2).float().div_(255.0)
+            logits = forward_padded(self.model, normalize(x, self.mean, self.std), self.output_stride)
+            out.append((logits / self.temperature).float().cpu().numpy())
+        return np.concatenate(out)
 
     @torch.inference_mode()
     def predict(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Labels (H, W) uint8 and logits (C, H, W) float32 at the native size of ``rgb`` (H, W, 3) uint8."""
+        """Labels (H, W) uint8 and calibrated logits (C, H, W) float32 (softmax = probability) at the native
+        size of ``rgb`` (H, W, 3) uint8."""
         from wastegan.data.loader import resize_short_side
 
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"predict expects an RGB uint8 image (H, W, 3), got {rgb.dtype} {rgb.shape}")
         h, w = rgb.shape[:2]
-        small = resize_short_side(rgb, self.image_size)
+        small = resize_short_side(rgb, self.scale)
         x = torch.from_numpy(np.ascontiguousarray(small)).to(self.device).permute(2, 0, 1)[None].float().div_(255.0)
         logits = forward_padded(self.model, normalize(x, self.mean, self.std), self.output_stride)
+        if self.temperature != 1.0:
+            logits = logits / self.temperature
         if logits.shape[-2:] != (h, w):
             logits = F.interpolate(logits, size=(h, w), mode="bilinear", align_corners=False)
         logits = logits[0].float()

@@ -81,7 +81,7 @@ def plan_cells(models: list[tuple[str, str]], sources: dict[str, str], ratios: l
 
 
 def _check_inputs(real: Path, sources: dict[str, Path], ratios: list[float], tests: dict[str, Path],
-                  image_size: int) -> None:
+                  scale: int, crop: int) -> None:
     """Everything that can be wrong with the inputs, before any cell trains."""
     if any(not math.isfinite(r) or r < 0 for r in ratios):
         raise ValueError(f"ratios must be finite and >= 0, got {ratios}")
@@ -92,7 +92,7 @@ def _check_inputs(real: Path, sources: dict[str, Path], ratios: list[float], tes
         list_frames(root, "test")
     if any(r > 0 for r in ratios):
         for root in sources.values():
-            check_synthetic_compatible(root, image_size)
+            check_synthetic_compatible(root, scale, crop)
 
 
 def _check_sweep_record(out: Path, record: dict[str, Any]) -> None:
@@ -145,7 +145,7 @@ def markdown_results(rows_by_test: dict[str, list[dict[str, Any]]], record: dict
     start = "fine-tuned from the real-only cell" if record["finetune"] else "from scratch"
     lines = ["# Segmentation mIoU versus synthetic augmentation ratio", "",
              f"Real set: `{record['real']}`; each cell trained {record['config']['epochs']} epochs at "
-             f"{record['config']['image_size']}² ({start}). "
+             f"scale {record['config']['scale']} on {record['config']['crop']}² crops ({start}). "
              "mIoU over the 5 classes from one confusion matrix per test split; mean ± sample std over seeds; "
              "IoU per class averaged over seeds.", ""]
     for test, rows in rows_by_test.items():
@@ -207,7 +207,7 @@ def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str 
     src = {name: Path(root) for name, root in sources.items()}
     tests = {PRIMARY_TEST: real, **{name: Path(root) for name, root in (extra_tests or {}).items()}}
     model_list = parse_models(models, cfg)
-    _check_inputs(real, src, ratios, tests, cfg.image_size)
+    _check_inputs(real, src, ratios, tests, cfg.scale, cfg.crop)
     record = {"config": {k: v for k, v in to_dict(cfg).items() if k not in ("arch", "encoder", "seed")},
               "real": str(real), "tests": {k: str(v) for k, v in tests.items()}, "finetune": finetune,
               "sources": {k: str(v) for k, v in src.items()}}

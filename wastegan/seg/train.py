@@ -1,10 +1,17 @@
 """Segmenter training on the real set plus ``ratio x |real|`` synthetic pairs.
 
 Recipe (the paper's segmenter setup): AdamW (lr 2.5e-3, weight decay 5e-4) with a OneCycle schedule
-stepped per batch, batch 16, 20 epochs, class-weighted cross-entropy with ignore index 255, on
-image_size² random crops of short-side-resized frames (+ horizontal flip, from the loader). Optional
-light augmentation adds a vertical flip and brightness/contrast jitter (a top-down belt camera sees
-both orientations and varying light).
+stepped per batch, batch 16, class-weighted cross-entropy with ignore index 255. Data follow the scale
+convention (``wastegan.data.loader``): frames resized to short side ``scale``, ``crop``² training patches,
+``crops_per_frame`` patches of every frame (and of every synthetic pair) per epoch, so 100 frames give an
+epoch of useful size; scale jitter and contaminant-centred patches (``focus_prob``) from the loader;
+horizontal flip (loader) and, with ``augment``, vertical flip and brightness / contrast / saturation
+jitter (a top-down belt camera sees both orientations and varying light).
+
+After training, a temperature T is fitted on the validation split (``calibrate``; Guo et al. 2017,
+"On Calibration of Modern Neural Networks"): T minimises the pixel NLL of softmax(logits / T) over the
+validation frames, and is stored in the checkpoint so that ``Segmenter.predict`` returns calibrated
+logits and a softmax threshold downstream means a probability.
 
 Validation (when the real root has a ``val`` split) runs after each epoch on whole short-side-resized
 frames; the best-mIoU weights are kept as a copy (never a reference to the live parameters). Without a
@@ -64,7 +71,11 @@ class RunFolderError(ValueError):
 class TrainConfig:
     arch: str = "DeepLabV3Plus"
     encoder: str = "tu-mobilenetv3_large_100"
-    image_size: int = 128
+    scale: int = 160                 # short side of the frames the model sees (px)
+    crop: int = 64                   # training patch size (px); a GAN's patches at the same scale
+    crops_per_frame: int = 8         # patches of every frame per epoch
+    scale_jitter: tuple[float, float] | None = (0.8, 1.25)  # zoom range of training patches (None = off)
+    focus_prob: float = 0.5          # probability that a patch is centred on a contaminant pixel
     epochs: int = 20
     batch_size: int = 16
     lr: float = 2.5e-3
@@ -72,16 +83,23 @@ class TrainConfig:
     pct_start: float = 0.3  # OneCycle warm-up fraction (PyTorch's default)
     class_weighting: str = "inverse_log"
     augment: bool = True
+    calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
     encoder_weights: str | None = None  # local file; None = random init (no download)
 
     def validate(self) -> TrainConfig:
         self.arch, self.encoder = canonical_arch(self.arch), canonical_encoder(self.encoder)
-        for name in ("image_size", "epochs", "batch_size"):
+        for name in ("scale", "crop", "crops_per_frame", "epochs", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.image_size < 16:
-            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
+        if not 16 <= self.crop <= self.scale:
+            raise ValueError(f"crop must be in [16, scale={self.scale}], got {self.crop}")
+        if self.scale_jitter is not None:
+            self.scale_jitter = tuple(float(v) for v in self.scale_jitter)
+            if len(self.scale_jitter) != 2 or not 0 < self.scale_jitter[0] <= self.scale_jitter[1]:
+                raise ValueError(f"scale_jitter must be [low, high] with 0 < low <= high, got {self.scale_jitter}")
+        if not 0.0 <= self.focus_prob <= 1.0:
+            raise ValueError(f"focus_prob must be in [0, 1], got {self.focus_prob}")
         if not (self.lr > 0 and self.weight_decay >= 0 and 0 < self.pct_start < 1):
             raise ValueError(f"need lr > 0, weight_decay >= 0, 0 < pct_start < 1; got {self.lr}, "
                              f"{self.weight_decay}, {self.pct_start}")
@@ -107,16 +125,20 @@ def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> Trai
 
 
 def augment_batch(images: torch.Tensor, masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Light augmentation on a batch (B, 3, H, W) in [0, 1] / (B, H, W): vertical flip (p = 0.5),
-    brightness x U(0.8, 1.2), contrast about the image mean x U(0.8, 1.2). Uses torch's global RNG."""
+    """Augmentation on a batch (B, 3, H, W) in [0, 1] / (B, H, W): vertical flip (p = 0.5),
+    brightness x U(0.8, 1.2), contrast about the image mean x U(0.8, 1.2), saturation about the pixel's
+    grey value x U(0.7, 1.3). Uses torch's global RNG."""
     b = images.shape[0]
     flip = torch.rand(b) < 0.5
     images, masks = images.clone(), masks.clone()
     images[flip], masks[flip] = images[flip].flip(-2), masks[flip].flip(-2)
     brightness = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
     contrast = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
+    saturation = torch.empty(b, 1, 1, 1).uniform_(0.7, 1.3)
     mean = images.mean(dim=(1, 2, 3), keepdim=True)
     images = ((images - mean) * contrast + mean) * brightness
+    grey = images.mean(dim=1, keepdim=True)
+    images = (images - grey) * saturation + grey
     return images.clamp_(0.0, 1.0), masks
 
 
@@ -181,7 +203,7 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
 def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
     """Start from a trained segmenter checkpoint (fine-tuning); it must match arch/encoder/classes/size."""
     ckpt = read_checkpoint(path)
-    mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "image_size": cfg.image_size}
+    mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "scale": cfg.scale}
     for key, value in mine.items():
         if ckpt.get(key) != value:
             raise CheckpointError(f"{path}: cannot fine-tune from it: {key} is {ckpt.get(key)!r}, expected {value!r}")
@@ -201,12 +223,14 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
 
     # All input checks happen before anything is written.
     has_state = _prepare_run_folder(out, record, resume)
-    data = build_training_data(real, cfg.image_size, synthetic, ratio, cfg.seed, cfg.class_weighting)
+    data = build_training_data(real, cfg.scale, synthetic, ratio, cfg.seed, cfg.class_weighting, crop=cfg.crop,
+                               crops_per_frame=cfg.crops_per_frame, scale_jitter=cfg.scale_jitter,
+                               focus_prob=cfg.focus_prob)
     val_set = None
     if (real / "val").is_dir():
         from wastegan.data.loader import SegmentationDataset
 
-        val_set = SegmentationDataset(real, "val", cfg.image_size, mode="full")
+        val_set = SegmentationDataset(real, "val", cfg.scale, mode="full")
     else:
         log.warning("%s has no val split: keeping the final weights (no best-of-epochs selection)", real)
 
@@ -260,11 +284,12 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         "created_by": f"wastegan {__version__}",
     }
 
-    def write_best() -> None:
+    def write_best(calibration: dict[str, Any] | None = None) -> None:
         extra = {**provenance, "epoch": best.epoch, "val_miou": best.score}
         torch_save(out / "best.pt", make_checkpoint(best.state, arch=cfg.arch, encoder=cfg.encoder,
-                                                    classes=CLASS_NAMES, image_size=cfg.image_size,
-                                                    output_stride=stride, provenance=extra))
+                                                    classes=CLASS_NAMES, scale=cfg.scale, crop=cfg.crop,
+                                                    output_stride=stride, provenance=extra,
+                                                    calibration=calibration))
 
     epochs = tqdm(range(start_epoch, cfg.epochs), desc=f"train {out.name}", unit="epoch", initial=start_epoch,
                   total=cfg.epochs, disable=not progress)
@@ -304,9 +329,24 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
 
     if not (out / "best.pt").is_file() and best.state is not None:
         write_best()
+    calibration = None
+    if cfg.calibrate and val_set is not None and best.state is not None:
+        from wastegan.seg.calibration import fit_temperature
+
+        existing = read_checkpoint(out / "best.pt").get("calibration")
+        if existing and existing.get("epoch") == best.epoch:
+            calibration = existing  # a resumed, finished run: already calibrated
+        else:
+            model.load_state_dict(best.state)
+            calibration = {**fit_temperature(model, val_set, stride), "epoch": best.epoch}
+            write_best(calibration)
+            if progress:
+                tqdm.write(f"temperature {calibration['temperature']:.3f} fitted on val: ECE "
+                           f"{calibration['ece_before']:.4f} -> {calibration['ece_after']:.4f}")
     summary = {
         "checkpoint": str(out / "best.pt"),
-        "arch": cfg.arch, "encoder": cfg.encoder, "image_size": cfg.image_size,
+        "arch": cfg.arch, "encoder": cfg.encoder, "scale": cfg.scale, "crop": cfg.crop,
+        "calibration": calibration,
         "epochs": cfg.epochs, "best_epoch": best.epoch, "best_val_miou": best.score,
         "final_val_miou": history[-1]["val_miou"] if history else None,
         "train_seconds": sum(h["seconds"] for h in history),

@@ -1,0 +1,32 @@
+# WasteGAN on two CPU cores: the paper's losses (GenXL, slog D outputs, cADV k = 0.5, unbalanced hinge
+# alpha = 0.8, L_q = L_p + L_s with L_s at weight 1 as the paper writes it, L_imc) on 64² patches of frames
+# at short side 160, the segmenters' scale, plus what makes it learn within the budget: the mask-collapse
+# guard (straight-through hard masks into D_seg + class-share anchor, wastegan/gan/guard.py), generated
+# images clamped into the real range before D, DiffAugment (colour, translation, cutout) on both
+# discriminators, narrower nets (G 2048/128, D 1024/64), lr 2e-3 (mapping 2e-5, StyleGAN2's ratio) and an
+# EMA generator with a 2.5 kimg half-life ramped up over the first images (StyleGAN2-ADA).
+name: wastegan_cpu
+description: wastegan losses + collapse guard + clamp + DiffAugment, 64² patches at scale 160, CPU widths
+model:
+  resolution: 64
+  scale: 160
+  g_channel_base: 2048
+  g_channel_max: 128
+  d_channel_base: 1024
+  d_channel_max: 64
+loss:
+  sharpness_weight: 1.0
+  collapse_guard: true
+  share_anchor_weight: 1.0
+  clamp_images: true
+  diffaugment: color,translation,cutout
+train:
+  lr_g: 0.002
+  lr_d: 0.002
+  lr_mapping: 0.00002
+  ema_kimg: 2.5
+  ema_rampup: 0.05
+  checkpoint_every: 250
+  sample_every: 500
+  log_every: 50
+  metrics_every: 250

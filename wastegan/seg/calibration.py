@@ -1,0 +1,123 @@
+"""Calibrated scores: temperature scaling and the expected calibration error (Guo et al., ICML 2017).
+
+Temperature scaling divides every logit by one scalar T > 0 fitted on held-out (validation) pixels by
+minimising the negative log-likelihood
+
+    T* = argmin_T  − Σ_i log softmax(z_i / T)[y_i]          (pixels i with a label, ignore excluded)
+
+It changes no argmax (labels and mIoU stay the same), only how confident the softmax is, so that a
+threshold on the top-class probability downstream means a probability.
+
+The expected calibration error bins pixels by their top-class probability into M equal-width bins and
+averages the gap between accuracy and confidence, weighted by the bins' pixel counts:
+
+    ECE = Σ_m |B_m| / N · | acc(B_m) − conf(B_m) |           (M = 15)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from wastegan.classes import IGNORE_INDEX
+
+ECE_BINS = 15
+MAX_FIT_PIXELS = 2_000_000  # a seeded subsample above this: the fit of one scalar needs far fewer
+
+
+class CalibrationStats:
+    """Histogram of (confidence, correct) over pixels, for the ECE and a reliability diagram."""
+
+    def __init__(self, bins: int = ECE_BINS):
+        self.bins = bins
+        self.count = np.zeros(bins, np.int64)
+        self.confidence = np.zeros(bins, np.float64)
+        self.correct = np.zeros(bins, np.float64)
+
+    def update(self, probs: torch.Tensor, target: torch.Tensor) -> None:
+        """probs (C, H, W) softmax, target (H, W) ids with 255 = ignore."""
+        conf, pred = probs.max(0)
+        valid = target != IGNORE_INDEX
+        conf, hit = conf[valid].double(), (pred[valid] == target[valid]).double()
+        index = (conf * self.bins).long().clamp_(0, self.bins - 1)
+        self.count += torch.bincount(index, minlength=self.bins).numpy()
+        self.confidence += torch.bincount(index, weights=conf, minlength=self.bins).numpy()
+        self.correct += torch.bincount(index, weights=hit, minlength=self.bins).numpy()
+
+    def ece(self) -> float | None:
+        n = self.count.sum()
+        if n == 0:
+            return None
+        used = self.count > 0
+        gap = np.abs(self.correct[used] - self.confidence[used]) / self.count[used]
+        return float((self.count[used] / n * gap).sum())
+
+    def summary(self) -> dict[str, Any]:
+        used = self.count > 0
+        return {
+            "ece": self.ece(), "bins": self.bins, "pixels": int(self.count.sum()),
+            "reliability": [{"bin_low": i / self.bins, "bin_high": (i + 1) / self.bins, "pixels": int(self.count[i]),
+                             "confidence": float(self.confidence[i] / self.count[i]) if used[i] else None,
+                             "accuracy": float(self.correct[i] / self.count[i]) if used[i] else None}
+                            for i in range(self.bins)],
+        }
+
+
+def fit_temperature_to_logits(logits: torch.Tensor, targets: torch.Tensor) -> float:
+    """T* for logits (N, C) and targets (N,) (no ignore pixels), by L-BFGS on log T (so T stays > 0)."""
+    log_t = torch.zeros((), requires_grad=True)
+    optimizer = torch.optim.LBFGS([log_t], lr=0.5, max_iter=100, line_search_fn="strong_wolfe")
+
+    def closure():
+        optimizer.zero_grad()
+        loss = F.cross_entropy(logits / log_t.exp(), targets)
+        loss.backward()
+        return loss
+
+    optimizer.step(closure)
+    t = float(log_t.exp())
+    if not math.isfinite(t):
+        raise FloatingPointError("temperature fit diverged")
+    return t
+
+
+@torch.no_grad()
+def collect_logits(model: torch.nn.Module, dataset, stride: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Logits (C, H, W) and masks (H, W) of every frame of a ``mode="full"`` dataset at its scale."""
+    from wastegan.seg.infer import IMAGENET_MEAN, IMAGENET_STD, forward_padded, normalize
+
+    was_training = model.training
+    model.eval()
+    logits, masks = [], []
+    for i in range(len(dataset)):
+        item = dataset[i]
+        logits.append(forward_padded(model, normalize(item["image"][None], IMAGENET_MEAN, IMAGENET_STD), stride)[0])
+        masks.append(item["mask"])
+    model.train(was_training)
+    return logits, masks
+
+
+def fit_temperature(model: torch.nn.Module, dataset, stride: int, seed: int = 0) -> dict[str, Any]:
+    """Fit T on a validation dataset; returns {temperature, nll/ece before and after, pixels}."""
+    logits, masks = collect_logits(model, dataset, stride)
+    flat = torch.cat([z.permute(1, 2, 0).reshape(-1, z.shape[0]) for z in logits])
+    target = torch.cat([m.reshape(-1) for m in masks])
+    keep = target != IGNORE_INDEX
+    flat, target = flat[keep], target[keep]
+    if len(target) == 0:
+        raise ValueError("temperature scaling: the validation split has no labeled pixels")
+    if len(target) > MAX_FIT_PIXELS:
+        pick = torch.randperm(len(target), generator=torch.Generator().manual_seed(seed))[:MAX_FIT_PIXELS]
+        flat, target = flat[pick], target[pick]
+    t = fit_temperature_to_logits(flat, target)
+    before, after = CalibrationStats(), CalibrationStats()
+    for z, m in zip(logits, masks):
+        before.update(torch.softmax(z, 0), m)
+        after.update(torch.softmax(z / t, 0), m)
+    return {"temperature": t, "fitted_on": "val", "pixels": int(len(target)),
+            "nll_before": float(F.cross_entropy(flat, target)), "nll_after": float(F.cross_entropy(flat / t, target)),
+            "ece_before": before.ece(), "ece_after": after.ece()}
