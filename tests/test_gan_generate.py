@@ -44,6 +44,27 @@ def test_generate_writes_exactly_n_valid_pairs_and_meta(checkpoint, tmp_path):
     gen = meta["generation"]
     assert gen["seed"] == 4 and gen["checkpoint"] == str(checkpoint.resolve()) and gen["preset"] == "tiny"
     assert len(gen["checkpoint_sha256"]) == 64 and gen["checkpoint_step"] == 3
+    # a patch set: 32² patches (the tiny preset's resolution) at the GAN's scale (160), never resized again
+    assert (meta["scale"], meta["crop"]) == (160, 32) and "image_size" not in meta
+
+
+def test_a_generated_set_is_a_patch_set_for_the_segmenter(checkpoint, tmp_path):
+    from wastegan.data.loader import SegmentationDataset
+    from wastegan.seg.data import build_training_data, check_synthetic_compatible
+
+    out = tmp_path / "gen"
+    generate_dataset(checkpoint, 3, out, seed=0, progress=False)
+    check_synthetic_compatible(out, 160, 32)
+    check_synthetic_compatible(out, 160, 16)
+    with pytest.raises(DatasetError, match="generated at scale 160 but the segmenter trains at scale 32"):
+        check_synthetic_compatible(out, 32, 32)
+    with pytest.raises(DatasetError, match="use crop <= 32"):
+        check_synthetic_compatible(out, 160, 64)
+    ds = SegmentationDataset(out, "train", 160, crop=32, mode="full")
+    assert ds[0]["mask"].shape == (32, 32)  # as generated, not resized to short side 160
+    real = make_toy_dataset(tmp_path / "real", splits=(("train", 2),))
+    data = build_training_data(real, 160, out, ratio=1.0, crop=32)
+    assert data.n_synthetic == 2 and data.dataset[3]["image"].shape == (3, 32, 32)
 
 
 def test_resume_does_not_rewrite_and_same_seed_gives_same_pairs(checkpoint, tmp_path):

@@ -118,6 +118,7 @@ def _records(run):
     return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_collapse_guard_keeps_contaminants_in_the_generated_masks(tmp_path):
     """Regression: without the guard the argmax contaminant share of the EMA generator collapses to ~0
     within ~100 steps on ~90 %-background masks; with it the share stays near the real one."""

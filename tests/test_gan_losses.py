@@ -161,3 +161,22 @@ def test_perceptual_backbone_falls_back_to_discriminator_features_without_vgg_we
     feats = [torch.randn(4, 8, 6, 6), torch.randn(4, 16, 3, 3)]
     assert feature_statistics_distance(feats, feats).item() == pytest.approx(0.0, abs=1e-10)
     assert feature_statistics_distance([f + 1 for f in feats], feats).item() > 0
+
+
+def test_r1_of_patch_scores_is_r1_of_their_mean_per_sample():
+    from wastegan.gan.losses import r1_penalty
+    from wastegan.gan.train import nonsaturating_d_loss, nonsaturating_g_loss
+
+    x = torch.randn(3, 2, 4, 4, requires_grad=True)
+    patches = (x.flatten(1)[:, :6] * torch.arange(1.0, 7.0)) ** 2  # (B, 6) patch scores
+    per_sample = patches.mean(1)
+    (grad,) = torch.autograd.grad(per_sample.sum(), x, retain_graph=True)
+    expected = grad.pow(2).flatten(1).sum(1).mean()
+    torch.testing.assert_close(r1_penalty(patches, x), expected)
+    torch.testing.assert_close(r1_penalty(per_sample, x), expected)
+    # the logistic losses: softplus(-D(real)) + softplus(D(fake)) for D, softplus(-D(fake)) for G
+    real, fake = torch.tensor([2.0, 0.0]), torch.tensor([-1.0, 0.0])
+    d_real, d_fake = nonsaturating_d_loss(real, fake)
+    assert float(d_real) == pytest.approx((math.log1p(math.exp(-2.0)) + math.log(2)) / 2)
+    assert float(d_fake) == pytest.approx((math.log1p(math.exp(-1.0)) + math.log(2)) / 2)
+    assert float(nonsaturating_g_loss(fake)) == pytest.approx((math.log1p(math.exp(1.0)) + math.log(2)) / 2)

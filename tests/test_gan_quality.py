@@ -147,3 +147,95 @@ def test_per_image_normalisation_bounds_the_kernel_and_ignores_feature_units():
     zeros = np.zeros((4, 3))  # an all-zero feature vector has no direction and stays zero
     assert np.array_equal(normalize_features(zeros), zeros)
 
+
+
+# --- patches and pair consistency ---------------------------------------------------------------------
+
+def test_dataset_crops_are_seeded_patches_at_scale_and_patch_sets_are_not_resized(tiny_study, tmp_path):
+    from wastegan.classes import CLASS_NAMES
+    from wastegan.data.layout import write_frame, write_meta
+    from wastegan.gan.quality import dataset_crops
+
+    root, _, _ = tiny_study
+    images, masks = dataset_crops(root, "test", 32, 24, 5, seed=3, with_masks=True)
+    assert images.shape == (5, 24, 24, 3) and images.dtype == np.uint8 and masks.shape == (5, 24, 24)
+    assert set(np.unique(masks)) <= {0, 1, 2, 3, 4}
+    again = dataset_crops(root, "test", 32, 24, 5, seed=3)
+    assert np.array_equal(again, images) and not np.array_equal(dataset_crops(root, "test", 32, 24, 5, 4), images)
+    with pytest.raises(ValueError, match="smaller than the crop"):
+        dataset_crops(root, "test", 16, 24, 2, seed=0)  # 48x64 frames at scale 16 are 16x21
+
+    patches = tmp_path / "patches"  # a generated set at scale 160: its 32² patches are used as stored
+    rng = np.random.default_rng(0)
+    stored = rng.integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
+    for i, image in enumerate(stored):
+        write_frame(patches, "train", f"gan_{i:06d}", image, np.zeros((32, 32), np.uint8))
+    write_meta(patches, {"classes": list(CLASS_NAMES), "scale": 160, "crop": 32})
+    crops = dataset_crops(patches, "train", 160, 32, None, seed=0)
+    assert crops.shape == (3, 32, 32, 3)
+    assert all(np.array_equal(c, s) or np.array_equal(c, s[:, ::-1]) for c, s in zip(crops, stored))
+
+
+@pytest.fixture(scope="module")
+def gan_at_segmenter_scale(tiny_study, tmp_path_factory):
+    root, _, _ = tiny_study
+    run = tmp_path_factory.mktemp("gan32")
+    GanTrainer(load_preset("tiny", {"model": {"scale": 32}}), root, run, seed=0, progress=False).train(2)
+    return run / "checkpoint.pt"
+
+
+def test_pair_consistency_of_a_gan_checkpoint(tiny_study, gan_at_segmenter_scale):
+    from wastegan.gan.quality import measure_pair_consistency
+
+    root, features, wrong_scale = tiny_study
+    pc = measure_pair_consistency(real_root=root, segmenter=features, checkpoint=gan_at_segmenter_scale, n=6)
+    assert 0.0 <= pc["pair_consistency_miou"] <= 1.0 and 0.0 < pc["real_patch_miou"] <= 1.0
+    assert pc["ratio_to_real"] == pytest.approx(pc["pair_consistency_miou"] / pc["real_patch_miou"])
+    assert (pc["scale"], pc["crop"], pc["n_generated"], pc["n_real"]) == (32, 32, 6, 6)
+    assert pc["fake"]["kind"] == "gan_checkpoint" and set(pc["pair_consistency_iou"]) == set(pc["real_patch_iou"])
+    again = measure_pair_consistency(real_root=root, segmenter=features, checkpoint=gan_at_segmenter_scale, n=6)
+    assert again["pair_consistency_miou"] == pc["pair_consistency_miou"]
+    with pytest.raises(ValueError, match="segmenter at scale 32, generated pairs at scale 160"):
+        measure_pair_consistency(real_root=root, segmenter=features, checkpoint=wrong_scale, n=4)
+    with pytest.raises(ValueError, match="records no scale and crop"):
+        measure_pair_consistency(real_root=root, segmenter=features, synthetic_root=root, n=4)
+
+
+def test_pair_consistency_is_one_when_the_masks_are_the_segmenters_own_labels(tiny_study, tmp_path):
+    """A crafted patch set whose masks are exactly what the segmenter predicts for its images."""
+    from wastegan.classes import CLASS_NAMES
+    from wastegan.data.layout import write_frame, write_meta
+    from wastegan.gan.quality import dataset_crops, measure_pair_consistency
+    from wastegan.seg import Segmenter
+
+    root, features, _ = tiny_study
+    seg = Segmenter.load(features)
+    images = dataset_crops(root, "train", 32, 32, None, seed=0)  # real patches at the segmenter's scale
+    patches = tmp_path / "own_labels"
+    write_meta(patches, {"classes": list(CLASS_NAMES), "scale": 32, "crop": 32})
+    for i, image in enumerate(images):
+        write_frame(patches, "train", f"gan_{i:06d}", image, np.zeros((32, 32), np.uint8))
+    # the patches (and flips) pair consistency will draw with its seed (seed + 1 for the generated side)
+    used = dataset_crops(patches, "train", 32, 32, None, seed=1)
+    flipped = [not np.array_equal(u, im) for u, im in zip(used, images)]
+    assert all(np.array_equal(u, im[:, ::-1]) for u, im, f in zip(used, images, flipped) if f)
+    labels = seg.predict_patches(used).argmax(1).astype(np.uint8)
+    assert len(np.unique(labels)) > 1  # more than one class: the mIoU is not trivially one class's IoU
+    for i, (image, label, f) in enumerate(zip(images, labels, flipped)):
+        write_frame(patches, "train", f"gan_{i:06d}", image, label[:, ::-1] if f else label)
+
+    pc = measure_pair_consistency(real_root=root, segmenter=features, synthetic_root=patches, n=len(images), seed=0)
+    assert pc["pair_consistency_miou"] == pytest.approx(1.0)
+    assert pc["ratio_to_real"] == pytest.approx(1.0 / pc["real_patch_miou"]) and pc["ratio_to_real"] >= 1.0
+    assert pc["fake"]["kind"] == "dataset" and pc["n_generated"] == len(images)
+
+    # the CLI reports it beside KID
+    out = tmp_path / "q.json"
+    res = CliRunner().invoke(app, ["gan", "quality", "--real", str(root), "--features", str(features),
+                                   "--synthetic", str(patches), "--n", str(len(images)), "--subsets", "3",
+                                   "--pair-consistency", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "pair consistency mIoU 1.0000" in res.output
+    saved = json.loads(out.read_text())
+    assert saved["pair_consistency"]["pair_consistency_miou"] == pytest.approx(1.0)
+    assert (saved["scale"], saved["crop"]) == (32, 32) and np.isfinite(saved["kid"])

@@ -18,7 +18,8 @@ from wastegan.gan.train import GanTrainer, TrainingDiverged, load_checkpoint
 torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
 
 CHECKPOINT_KEYS = {"format", "config", "preset", "seed", "step", "generator", "generator_ema", "d_rgb", "d_seg",
-                   "opt_g", "opt_d_rgb", "opt_d_seg", "imc", "real_batches", "rng", "history"}
+                   "opt_g", "opt_d_rgb", "opt_d_seg", "imc", "real_batches", "rng", "history", "share_anchor",
+                   "metrics", "train_seconds"}
 
 
 def make_gan_dataset(root, n=6, seed=0):
@@ -88,6 +89,52 @@ def test_semanticgan_style_run_with_unlabeled_images(shapes, tmp_path):
     assert "unlabeled" in trainer.real.next()
 
 
+def test_real_batches_are_crop_sized_patches_of_frames_at_scale(shapes, tmp_path):
+    from wastegan.gan.real_data import RealBatches
+
+    unlabeled = make_toy_dataset(tmp_path / "unlabeled", splits=(("train", 2),), seed=7)
+    batches = RealBatches(shapes, 32, 16, batch_size=3, num_classes=5, seed=0, unlabeled_root=unlabeled)
+    assert (batches.labeled.scale, batches.labeled.crop) == (32, 16)
+    batch = batches.next()
+    assert batch["image"].shape == (3, 3, 16, 16) and batch["onehot"].shape == (3, 5, 16, 16)
+    assert batch["unlabeled"].shape == (3, 3, 16, 16)
+    assert -1.0 <= float(batch["image"].min()) and float(batch["image"].max()) <= 1.0
+    assert set(batch["onehot"].sum(1).unique().tolist()) <= {0.0, 1.0}  # 0 where ignored (255)
+    trainer = GanTrainer(load_preset("tiny", {"model": {"scale": 48}}), shapes, tmp_path / "run", progress=False)
+    assert (trainer.real.labeled.scale, trainer.real.labeled.crop) == (48, 32)
+
+
+def test_guard_and_semanticgan_cpu_options_train(shapes, tmp_path):
+    guarded = load_preset("tiny", {"model": {"scale": 48}, "loss": {"collapse_guard": True, "clamp_images": True}})
+    trainer = GanTrainer(guarded, shapes, tmp_path / "guard", seed=0, progress=False)
+    losses = [trainer.train_step() for _ in range(2)][-1]
+    assert "g_share" in losses and all(math.isfinite(v) for v in losses.values())
+    assert trainer.anchor.real_shares is not None and float(trainer.anchor.real_shares.sum()) == pytest.approx(1.0)
+    assert 0.0 <= losses["clipped"] <= 1.0
+
+    patch = load_preset("tiny", {
+        "model": {"d_seg_kind": "multiscale_patch", "d_seg_scales": 2, "d_seg_width": 8, "d_output": "linear"},
+        "loss": {"adversarial": "nonsaturating", "r1_gamma": 1.0, "r1_every": 2, "r1_on": "seg",
+                 "seg_feature_matching_weight": 1.0, "seg_stop_image_grad": True, "imc_weight": 0.0}})
+    trainer = GanTrainer(patch, shapes, tmp_path / "patch", seed=0, progress=False)
+    assert trainer._r1_applies("seg") and not trainer._r1_applies("rgb")  # step 0: lazy R1 due, on D_seg only
+    for _ in range(3):
+        losses = trainer.train_step()
+        assert all(math.isfinite(v) for v in losses.values()) and "g_fm" in losses
+    assert trainer.step == 3 and not trainer._r1_applies("seg")
+
+
+def test_ema_half_life_in_images_with_ramp_up(shapes, tmp_path):
+    cfg = load_preset("tiny", {"train": {"ema_kimg": 1.0, "ema_rampup": 0.5}})
+    trainer = GanTrainer(cfg, shapes, tmp_path / "run", progress=False)
+    # step 0: the half-life is 0.5 x 4 images seen -> beta = 0.5 ** (4 / 2)
+    assert trainer.ema_beta() == pytest.approx(0.25)
+    trainer.step = 10_000  # ramp-up over: a 1000-image half-life
+    assert trainer.ema_beta() == pytest.approx(0.5 ** (4 / 1000))
+    plain = GanTrainer(load_preset("tiny"), shapes, tmp_path / "plain", progress=False)
+    assert plain.ema_beta() == plain.cfg.train.ema_decay
+
+
 def test_non_finite_loss_stops_and_keeps_last_good_checkpoint(shapes, tmp_path, monkeypatch):
     trainer = GanTrainer(load_preset("tiny"), shapes, tmp_path / "run", seed=0, progress=False)
     trainer.train(2)
@@ -118,6 +165,22 @@ def test_cli_train_resume_and_errors(shapes, tmp_path):
     clash = runner.invoke(app, ["gan", "train", "--data", str(shapes), "--preset", "tiny", "--resolution", "16",
                                 "--steps", "4", "--out", str(run), "--resume"])
     assert clash.exit_code == 2 and "model.resolution" in clash.output
+    clash = runner.invoke(app, ["gan", "train", "--data", str(shapes), "--preset", "tiny", "--scale", "48",
+                                "--steps", "4", "--out", str(run), "--resume"])
+    assert clash.exit_code == 2 and "model.scale" in clash.output
+    other = make_gan_dataset(tmp_path / "other", n=2, seed=5)
+    moved = runner.invoke(app, ["gan", "train", "--data", str(other), "--steps", "4", "--out", str(run), "--resume"])
+    assert moved.exit_code == 2 and "the run was trained on --data" in moved.output
+    assert load_checkpoint(run / "checkpoint.pt")["step"] == 3
+    scaled = runner.invoke(app, ["gan", "train", "--data", str(shapes), "--preset", "tiny", "--scale", "48",
+                                 "--resolution", "16", "--steps", "1", "--out", str(tmp_path / "scaled"),
+                                 "--threads", "1"])
+    assert scaled.exit_code == 0, scaled.output
+    model = load_checkpoint(tmp_path / "scaled" / "checkpoint.pt")["config"]["model"]
+    assert (model["scale"], model["resolution"]) == (48, 16)
+    too_big = runner.invoke(app, ["gan", "train", "--data", str(shapes), "--preset", "tiny", "--scale", "16",
+                                  "--steps", "1", "--out", str(tmp_path / "too_big")])
+    assert too_big.exit_code == 2 and "model.scale=16" in too_big.output
     missing = runner.invoke(app, ["gan", "train", "--data", str(tmp_path / "nothing"), "--preset", "tiny",
                                   "--steps", "1", "--out", str(tmp_path / "r2")])
     assert missing.exit_code == 2 and "nothing" in missing.output

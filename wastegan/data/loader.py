@@ -134,7 +134,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
             raise DatasetError(f"{frame.mask}: mask size {mask.shape[::-1]} differs from image size "
                                f"{image.shape[1::-1]}")
         if self.patch_set is not None:
-            if min(mask.shape) < self.crop:
+            if self.mode != "full" and min(mask.shape) < self.crop:
                 raise DatasetError(f"{frame.image}: patch is {mask.shape[1]}x{mask.shape[0]}, smaller than crop "
                                    f"{self.crop}")
             pair = (image, mask)

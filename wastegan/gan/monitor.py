@@ -86,7 +86,8 @@ class TrainingMonitor:
         record: dict[str, Any] = {"step": step, "kimg": round(kimg, 3), "seconds": round(seconds, 1)}
         record.update({f"loss/{k}": float(np.mean(v)) for k, v in sorted(self._window.items())})
         self._window = {}
-        indices = list(range(MONITOR_SAMPLE_OFFSET, MONITOR_SAMPLE_OFFSET + max(self.n_latents, self.kid_samples)))
+        n = max(self.n_latents, self.kid_samples) if self.features is not None else self.n_latents
+        indices = list(range(MONITOR_SAMPLE_OFFSET, MONITOR_SAMPLE_OFFSET + n))
         images, counts, conf_sum, clipped, pixels = [], torch.zeros(NUM_CLASSES, dtype=torch.float64), 0.0, 0.0, 0
         for start in range(0, len(indices), 32):
             chunk = indices[start:start + 32]

@@ -79,7 +79,7 @@ def fit_temperature_to_logits(logits: torch.Tensor, targets: torch.Tensor) -> fl
         return loss
 
     optimizer.step(closure)
-    t = float(log_t.exp())
+    t = float(log_t.detach().exp())
     if not math.isfinite(t):
         raise FloatingPointError("temperature fit diverged")
     return t

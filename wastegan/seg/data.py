@@ -13,7 +13,10 @@ Class weights come from the real train split's pixel frequencies ``f_c`` (ignore
 - ``median_frequency`` (Eigen & Fergus 2015):           w_c = median(f) / f_c      (median over present classes)
 - ``none``: all ones.
 
-A class absent from the real set gets the largest weight of that scheme (inverse_log: 1/ln 1.02).
+A class absent from the real set gets the largest weight of that scheme (inverse_log: 1/ln 1.02). With
+``power`` p the weights are w_c^p: p = 1 is the scheme as published, p < 1 softens it (contaminant-centred
+training patches already rebalance what the network sees, and full weights on top of them shift its prior
+toward the rare classes, costing their precision).
 """
 
 from __future__ import annotations
@@ -62,8 +65,14 @@ def sample_synthetic(n_available: int, n_real: int, ratio: float, seed: int) -> 
     return np.concatenate([perm] * repeats + [perm[:rest]]), True
 
 
-def class_weights(frequencies: np.ndarray | list[float], method: str = "inverse_log") -> np.ndarray:
+def class_weights(frequencies: np.ndarray | list[float], method: str = "inverse_log", power: float = 1.0) -> np.ndarray:
     """Cross-entropy class weights (float32, C) from pixel frequencies (see the module docstring)."""
+    if not power >= 0:
+        raise ValueError(f"class weight power must be >= 0, got {power}")
+    return _class_weights(frequencies, method) ** np.float32(power)
+
+
+def _class_weights(frequencies: np.ndarray | list[float], method: str) -> np.ndarray:
     f = np.asarray(frequencies, dtype=np.float64)
     if method == "none":
         return np.ones_like(f, dtype=np.float32)
@@ -194,7 +203,7 @@ class TrainingData:
 def build_training_data(real_root: str | os.PathLike, scale: int, synthetic_root: str | os.PathLike | None = None,
                         ratio: float = 0.0, seed: int = 0, weighting: str = "inverse_log", crop: int | None = None,
                         crops_per_frame: int = 1, scale_jitter: tuple[float, float] | None = None,
-                        focus_prob: float = 0.0) -> TrainingData:
+                        focus_prob: float = 0.0, weight_power: float = 1.0) -> TrainingData:
     """Real train split + the seeded synthetic sample, as random crop² patches at ``scale``, every frame and
     every synthetic pair ``crops_per_frame`` times an epoch (see the module docstring)."""
     crop = scale if crop is None else crop
@@ -202,7 +211,7 @@ def build_training_data(real_root: str | os.PathLike, scale: int, synthetic_root
     real = SegmentationDataset(real_root, "train", scale, mode="random_crop", **patch_options)
     check_classes(real_root, CLASS_NAMES, "the segmenter")
     freqs = class_frequencies(real_root, ("train",))["frequencies"]
-    weights = class_weights([freqs[c] for c in CLASS_NAMES[:NUM_CLASSES]], weighting)
+    weights = class_weights([freqs[c] for c in CLASS_NAMES[:NUM_CLASSES]], weighting, weight_power)
     repeat = list(range(len(real))) * crops_per_frame
     parts: list[torch.utils.data.Dataset] = [torch.utils.data.Subset(real, repeat) if crops_per_frame > 1 else real]
     n_syn, unique, repeated = 0, 0, False

@@ -82,6 +82,7 @@ class TrainConfig:
     weight_decay: float = 5e-4
     pct_start: float = 0.3  # OneCycle warm-up fraction (PyTorch's default)
     class_weighting: str = "inverse_log"
+    class_weight_power: float = 1.0  # weights ** power (wastegan.seg.data.class_weights)
     augment: bool = True
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
@@ -203,7 +204,8 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
 def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
     """Start from a trained segmenter checkpoint (fine-tuning); it must match arch/encoder/classes/size."""
     ckpt = read_checkpoint(path)
-    mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "scale": cfg.scale}
+    mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "scale": cfg.scale,
+            "crop": cfg.crop}
     for key, value in mine.items():
         if ckpt.get(key) != value:
             raise CheckpointError(f"{path}: cannot fine-tune from it: {key} is {ckpt.get(key)!r}, expected {value!r}")
@@ -225,7 +227,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
     has_state = _prepare_run_folder(out, record, resume)
     data = build_training_data(real, cfg.scale, synthetic, ratio, cfg.seed, cfg.class_weighting, crop=cfg.crop,
                                crops_per_frame=cfg.crops_per_frame, scale_jitter=cfg.scale_jitter,
-                               focus_prob=cfg.focus_prob)
+                               focus_prob=cfg.focus_prob, weight_power=cfg.class_weight_power)
     val_set = None
     if (real / "val").is_dir():
         from wastegan.data.loader import SegmentationDataset
