@@ -12,7 +12,7 @@ from conftest import make_toy_dataset
 from wastegan.data.layout import write_frame
 from wastegan.data.stats import class_frequencies
 from wastegan.gan.config import load_preset
-from wastegan.gan.guard import ClassShareAnchor, class_shares, straight_through_clamp, straight_through_one_hot
+from wastegan.gan.guard import ClassShareAnchor, class_shares, range_loss, straight_through_one_hot
 from wastegan.gan.train import GanTrainer, load_checkpoint
 
 torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
@@ -39,14 +39,15 @@ def test_straight_through_one_hot_is_one_hot_forward_with_the_softmax_gradient()
     assert grad_st.abs().sum() > 0
 
 
-def test_straight_through_clamp_clamps_forward_and_passes_the_gradient_unchanged():
-    x = torch.tensor([-3.0, -1.0, -0.2, 0.0, 0.7, 1.0, 2.5], requires_grad=True)
-    y = straight_through_clamp(x)
-    assert torch.equal(y.detach(), x.detach().clamp(-1, 1))
-    upstream = torch.arange(1.0, 8.0)
-    (grad,) = torch.autograd.grad((y * upstream).sum(), x)
-    assert torch.equal(grad, upstream)  # also where the value was clamped
-    assert torch.equal(straight_through_clamp(x, 0.0, 0.5).detach(), x.detach().clamp(0.0, 0.5))
+def test_range_loss_is_zero_inside_the_real_range_and_pulls_escaped_pixels_back():
+    inside = torch.tensor([-1.0, -0.3, 0.0, 0.9, 1.0])
+    assert float(range_loss(inside)) == 0.0
+    x = torch.tensor([-3.0, 0.5, 2.0], requires_grad=True)
+    loss = range_loss(x)
+    assert float(loss) == pytest.approx((4.0 + 0.0 + 1.0) / 3)
+    (grad,) = torch.autograd.grad(loss, x)
+    # the gradient points every escaped pixel back toward [-1, 1] and leaves the others alone
+    assert grad[0] < 0 and grad[1] == 0 and grad[2] > 0
 
 
 def test_class_shares_count_labeled_pixels_only():
@@ -108,7 +109,7 @@ def collapse_config(guard: bool):
     (a fast-tracking EMA, so its masks show what G does now)."""
     return load_preset("tiny", {
         "model": {"resolution": 16, "scale": 32},
-        "loss": {"collapse_guard": guard, "clamp_images": True},
+        "loss": {"collapse_guard": guard, "range_weight": 1.0},
         "train": {"lr_g": 2e-3, "lr_d": 2e-3, "lr_mapping": 2e-5, "ema_kimg": 2.5, "ema_rampup": 0.05,
                   "metrics_every": 25, "metrics_latents": 32, "kid_samples": 8, "checkpoint_every": 10_000,
                   "sample_every": 10_000, "log_every": 10_000}})

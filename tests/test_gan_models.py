@@ -73,7 +73,7 @@ def test_cpu_presets_cut_patches_at_the_segmenters_scale_and_differ_only_where_n
     w, s, guard_off = load_preset("wastegan_cpu"), load_preset("semanticgan_cpu"), load_preset("no_guard_cpu")
     for cfg in (w, s, guard_off, load_preset("no_limc_cpu"), load_preset("no_genxl_cpu")):
         assert (cfg.model.scale, cfg.model.resolution, cfg.train.metrics_every) == (160, 64, 250)
-    assert w.loss.collapse_guard and w.loss.clamp_images and not guard_off.loss.collapse_guard
+    assert w.loss.collapse_guard and w.loss.range_weight > 0 and not guard_off.loss.collapse_guard
     assert (w.loss.adversarial, w.model.d_seg_kind) == ("cadv", "resnet")
     assert (s.loss.adversarial, s.model.d_seg_kind) == ("nonsaturating", "multiscale_patch")
     assert s.loss.seg_stop_image_grad and s.loss.imc_weight == 0 and not s.loss.collapse_guard

@@ -105,7 +105,7 @@ def test_real_batches_are_crop_sized_patches_of_frames_at_scale(shapes, tmp_path
 
 
 def test_guard_and_semanticgan_cpu_options_train(shapes, tmp_path):
-    guarded = load_preset("tiny", {"model": {"scale": 48}, "loss": {"collapse_guard": True, "clamp_images": True}})
+    guarded = load_preset("tiny", {"model": {"scale": 48}, "loss": {"collapse_guard": True, "range_weight": 1.0}})
     trainer = GanTrainer(guarded, shapes, tmp_path / "guard", seed=0, progress=False)
     losses = [trainer.train_step() for _ in range(2)][-1]
     assert "g_share" in losses and all(math.isfinite(v) for v in losses.values())

@@ -22,8 +22,13 @@ The guard has two parts, both switched on by ``loss.collapse_guard``:
    It constrains only how much of each class a batch holds, never where: placing classes on objects is
    left to D_seg and L_imc.
 
-Images reach both discriminators through a straight-through clamp to [-1, 1] when ``loss.clamp_images``:
-real images never leave that range, so unclamped generated pixels would be an easy cue.
+Generated images are kept in the range of the real ones by ``range_loss`` (``loss.range_weight``): real
+images never leave [-1, 1], so out-of-range generated pixels would be an easy cue for D. A penalty rather
+than a clamp in front of D: a straight-through clamp lets pixels drift without bound (D sees ±1 whatever
+they hold, and its gradient cannot bring them back), which blew a run up to 100 % clipped pixels within 800
+steps; a plain clamp gives those pixels no gradient at all.
+
+       L_range = E[ max(|x_G| − 1, 0)² ]
 """
 
 from __future__ import annotations
@@ -38,9 +43,9 @@ def straight_through_one_hot(probs: torch.Tensor) -> torch.Tensor:
     return hard + probs - probs.detach()
 
 
-def straight_through_clamp(images: torch.Tensor, low: float = -1.0, high: float = 1.0) -> torch.Tensor:
-    """Clamped values in the forward pass, identity gradient (so pixels outside the range still learn)."""
-    return images + (images.clamp(low, high) - images).detach()
+def range_loss(images: torch.Tensor, limit: float = 1.0) -> torch.Tensor:
+    """L_range = E[max(|x| − limit, 0)²]: zero inside the real images' range, quadratic outside."""
+    return F.relu(images.abs() - limit).pow(2).mean()
 
 
 def class_shares(masks: torch.Tensor) -> torch.Tensor:

@@ -4,7 +4,7 @@ Every ``train.metrics_every`` steps one JSON line is appended to ``RUN/metrics.j
 
 - ``step``, ``kimg`` (thousands of real images shown), ``seconds`` (training wall time of this run so far);
 - the mean of every loss term and D output over the steps since the previous line (``loss/*``), and the
-  fraction of generated pixel values outside [-1, 1] before the clamp (``loss/clipped``);
+  fraction of generated pixel values outside [-1, 1] (``loss/clipped``; images are clipped when saved);
 - from the EMA generator on a fixed batch of latents: the argmax class shares (``shares/*``, beside the
   real train shares ``real_shares/*``), the contaminant share, the mean top-class probability and the
   fraction of clipped pixel values;

@@ -12,7 +12,7 @@ Each step:
   4. update the EMA generator used for sampling (fixed decay, or a half-life in images with ramp-up).
 
 With ``loss.collapse_guard`` D_seg sees straight-through hard masks and L_share anchors the class shares
-(``wastegan.gan.guard``); with ``loss.clamp_images`` generated images reach the discriminators clamped.
+(``wastegan.gan.guard``); L_range (``loss.range_weight``) keeps generated pixels in the real range.
 
 Adam, betas (0, 0.99), lr 1e-4 for the synthesis net and both discriminators, 1e-6 for the mapping
 net. A checkpoint holds everything needed to continue bit-for-bit: models, optimisers, EMA weights,
@@ -41,7 +41,7 @@ from wastegan.gan.augment import diff_augment, parse_policy
 from wastegan.gan.config import GanConfig, config_from_dict
 from wastegan.gan.discriminator import Discriminator, MultiScalePatchDiscriminator
 from wastegan.gan.generator import Generator, build_generator
-from wastegan.gan.guard import ClassShareAnchor, straight_through_clamp, straight_through_one_hot
+from wastegan.gan.guard import ClassShareAnchor, range_loss, straight_through_one_hot
 from wastegan.gan.losses import (
     ImageLabelCorrelationLoss,
     build_perceptual_backbone,
@@ -282,8 +282,7 @@ class GanTrainer:
         real = self.real.next()
         real_img, real_onehot = real["image"], real["onehot"]  # (B, 3, R, R) in [-1, 1], (B, C, R, R)
         z = torch.randn(real_img.shape[0], cfg.model.d_latent)
-        raw_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
-        fake_img = straight_through_clamp(raw_img) if lo.clamp_images else raw_img
+        fake_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
         fake_probs = torch.softmax(fake_logits, dim=1)
         # What D_seg sees of the generated mask: straight-through hard masks under the collapse guard.
         fake_mask = straight_through_one_hot(fake_probs) if lo.collapse_guard else fake_probs
@@ -356,6 +355,10 @@ class GanTrainer:
             loss_share = self.anchor(fake_mask, real_onehot)
             terms["g_share"] = loss_share
             loss_g = loss_g + lo.share_anchor_weight * loss_share
+        if lo.range_weight > 0:
+            loss_range = range_loss(fake_img)
+            terms["g_range"] = loss_range
+            loss_g = loss_g + lo.range_weight * loss_range
         if lo.seg_feature_matching_weight > 0:
             # SemanticGAN's form: element-wise L1 between the D_seg features of the generated and the real
             # batch (unpaired samples), averaged over the layers.
@@ -372,7 +375,7 @@ class GanTrainer:
         self.step += 1
 
         with torch.no_grad():
-            clipped = (raw_img.detach().abs() > 1.0).float().mean()
+            clipped = (fake_img.detach().abs() > 1.0).float().mean()
         losses = {"d_rgb": loss_d_rgb, "d_seg": loss_d_seg, **terms,
                   "D_rgb_real": d_real_rgb.mean(), "D_rgb_fake": d_fake_rgb.mean(),
                   "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean(), "clipped": clipped}

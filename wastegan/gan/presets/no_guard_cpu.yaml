@@ -12,7 +12,7 @@ loss:
   sharpness_weight: 1.0
   collapse_guard: false
   share_anchor_weight: 1.0
-  clamp_images: true
+  range_weight: 1.0
   diffaugment: color,translation,cutout
 train:
   lr_g: 0.002

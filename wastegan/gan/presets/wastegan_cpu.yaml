@@ -2,11 +2,11 @@
 # alpha = 0.8, L_q = L_p + L_s with L_s at weight 1 as the paper writes it, L_imc) on 64² patches of frames
 # at short side 160, the segmenters' scale, plus what makes it learn within the budget: the mask-collapse
 # guard (straight-through hard masks into D_seg + class-share anchor, wastegan/gan/guard.py), generated
-# images clamped into the real range before D, DiffAugment (colour, translation, cutout) on both
+# images kept in the real range by L_range, DiffAugment (colour, translation, cutout) on both
 # discriminators, narrower nets (G 2048/128, D 1024/64), lr 2e-3 (mapping 2e-5, StyleGAN2's ratio) and an
 # EMA generator with a 2.5 kimg half-life ramped up over the first images (StyleGAN2-ADA).
 name: wastegan_cpu
-description: wastegan losses + collapse guard + clamp + DiffAugment, 64² patches at scale 160, CPU widths
+description: wastegan losses + collapse guard + L_range + DiffAugment, 64² patches at scale 160, CPU widths
 model:
   resolution: 64
   scale: 160
@@ -18,7 +18,7 @@ loss:
   sharpness_weight: 1.0
   collapse_guard: true
   share_anchor_weight: 1.0
-  clamp_images: true
+  range_weight: 1.0
   diffaugment: color,translation,cutout
 train:
   lr_g: 0.002
