@@ -20,4 +20,4 @@ test: $(STAMP)
 	$(VENV)/bin/python -m pytest tests
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check wastegan drake_systems tests benchmarks
+	$(VENV)/bin/ruff check wastegan drake_systems wastegan_cli tests benchmarks

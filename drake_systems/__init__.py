@@ -1,7 +1,8 @@
 """Drake side of wastegan: the simulated waste world, dataset rendering and the robot sorting cell.
 
-``from drake_systems import SortingCellConfig, build_sorting_cell`` loads the cell lazily, so
-``import drake_systems.dataset`` stays cheap.
+``from drake_systems import SortingCellConfig, build_sorting_cell, build_station`` loads the cell
+lazily, so ``import drake_systems.dataset`` stays cheap. The cell is a station diagram with exported
+ports (``drake_systems.station``) and the application wired onto it by name (``drake_systems.cell``).
 """
 
 from __future__ import annotations
@@ -10,10 +11,15 @@ import importlib
 from typing import Any
 
 _LAZY = {
-    "SortingCellConfig": "drake_systems.cell",
+    "SortingCellConfig": "drake_systems.cell_config",
+    "sample_trial_scene": "drake_systems.cell_config",
     "SortingCell": "drake_systems.cell",
+    "SortingTrial": "drake_systems.cell",
     "TrialRecord": "drake_systems.cell",
+    "add_application": "drake_systems.cell",
     "build_sorting_cell": "drake_systems.cell",
+    "SortingStation": "drake_systems.station",
+    "build_station": "drake_systems.station",
 }
 
 __all__ = list(_LAZY)

@@ -1,23 +1,70 @@
-"""The sorting cell: waste scene + UR5 + suction cup + RGB-D camera + perception + planner, and trials.
+"""The sorting cell: the station (``drake_systems.station``) with the application wired onto it, and trials.
 
     from drake_systems import SortingCellConfig, build_sorting_cell
-    cell = build_sorting_cell(SortingCellConfig.from_yaml("drake_systems/presets/cell_lab.yaml"),
-                              segmenter="oracle", grasp_params=GraspParams())
+    cell = build_sorting_cell(SortingCellConfig.preset("lab"), segmenter="oracle")
     record = cell.run_trial(seed=3, contaminant_class=2)   # -> TrialRecord
 
-Diagram (one per scene; ``run_trial`` builds a fresh one for its seed, the loaded segmenter, the IK
-model and the mesh caches are kept across trials)::
+The application is four systems, ``segmenter``, ``grasp_selector``, ``suction`` and ``planner``,
+added beside the station (``add_application``) and connected by port name as in this table
+(``WIRING``; tests/test_station.py checks the table against this docstring and the built diagram).
+A line is connected when its destination declares that input port: the oracle segmenter has only
+``label_image`` and a learned one only ``color_image``, so a learned segmenter never sees the
+ground truth::
 
-    RgbdSensor ──colour/label──► SegmenterSystem ──labels/logits──► GraspSelectorSystem ──grasp──► Planner
-        └──────────depth, body_pose_in_world────────────────────────────────┘                  │
-    MultibodyPlant (SAP) ◄──desired_state── Planner ──suction_command──► SuctionSystem ──forces──┘
-        ▲ actuation ── InverseDynamics (gravity compensation of the arm + cup)
+    station.camera.rgb_image         -> segmenter.color_image
+    station.camera.depth_image       -> segmenter.depth_image
+    station.camera.label_image       -> segmenter.label_image
+    segmenter.labels                 -> grasp_selector.labels
+    segmenter.logits                 -> grasp_selector.logits
+    station.camera.depth_image       -> grasp_selector.depth_image
+    station.camera.pose              -> grasp_selector.camera_pose
+    station.query_object             -> suction.query
+    station.body_spatial_velocities  -> suction.body_velocities
+    planner.suction_command          -> suction.command
+    suction.spatial_forces           -> station.applied_spatial_force
+    station.ur5.state                -> planner.robot_state
+    grasp_selector.grasp             -> planner.grasp
+    suction.seal_quality             -> planner.seal_quality
+    suction.attached_body            -> planner.attached_body
+    suction.center_gap               -> planner.center_gap
+    suction.contact_distance         -> planner.contact_distance
+    planner.desired_state            -> station.ur5.desired_state
 
-A trial: sample the ``lab`` scene (paper clutter + one contaminant of the given class, or paper
-only), settle it with the arm parked, then start the planner and simulate until it is done, failed or
-out of time. The record says whether the grasp point lay on the contaminant with the right class
-(recognition, from the render label image at observation time) and whether the contaminant ended
-inside the place bin (grasp success), with wall-clock timings per stage.
+Substituting a system (the hook): ``systems={"segmenter": make}`` on ``build_sorting_cell``,
+``SortingCell`` or ``add_application`` replaces the default one. ``make`` is a System (used in one
+build) or a callable ``make(station) -> System`` (called at every build; ``run_trial`` builds a
+diagram per trial, so give it a callable). The replacement is wired by the same table, so it
+declares the port names of the one it replaces: a segmenter takes any of ``color_image``,
+``depth_image``, ``label_image`` and gives ``labels`` (H, W) uint8 and ``logits`` (C, H, W) or None
+(no scores: taken as certain); a planner gives ``desired_state`` and ``suction_command`` and offers
+``status(context)`` (an object like ``PlannerStatus``: finished, phase, reason, grasp, grasp_result,
+held_body, perceive_s, plan_s) and ``set_start_time(context, t)``, which the trial steps use. An
+input port the table leaves unconnected is an error naming it.
+
+A trial is four public steps of ``SortingTrial`` on a ``Simulator`` of a diagram that holds the station
+and the application (``cell.steps`` for ``cell.diagram``; ``run_trial`` builds the trial's diagram and
+runs exactly these)::
+
+    trial = SortingTrial(station, systems["planner"])  # or: cell.steps
+    simulator = Simulator(diagram)
+    settled = trial.settle(simulator)                  # arm parked at home, scene to rest (<= settle.max_time)
+    observation = trial.observe(simulator, settled)    # the ground truth as the robot looks; the attempt starts
+    trial.execute(simulator, observation)              # until the planner ends (or max_trial_time), then rest
+    record = trial.judge(simulator, observation)       # -> TrialRecord
+
+and ``execute`` is a plain ``AdvanceTo`` loop that one may write oneself::
+
+    context = simulator.get_context()
+    while not trial.finished(context, observation):
+        simulator.AdvanceTo(context.get_time() + config.check_interval)
+    trial.wait_for_rest(simulator)
+
+A bare ``Simulator(diagram).AdvanceTo(T)`` runs the same experiment, except that the attempt starts
+at ``settle.max_time`` (the planner's default start) instead of when the scene came to rest.
+
+The record says whether the grasp point lay on the contaminant with the right class (recognition,
+from the render label image at observation time) and whether the contaminant ended inside the place
+bin (grasp success), with wall-clock timings per stage.
 """
 
 from __future__ import annotations
@@ -29,84 +76,42 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydrake.systems.framework import System
 
-from drake_systems.ik import IkOptions, StaticBox
-from drake_systems.planner import PlannerParams
-from drake_systems.suction import SuctionParams
-from drake_systems.ur5 import Ur5Gains
-from wastegan.classes import BACKGROUND, CLASS_NAMES, CONTAMINANTS
-from wastegan.config import load_yaml, save_yaml, to_dict
+from drake_systems.cell_config import PlaceBinConfig, SortingCellConfig, sample_trial_scene
+from drake_systems.planner import PickPlacePlanner
+from drake_systems.station import SortingStation, robot_base_pose
+from wastegan.classes import BACKGROUND, CLASS_NAMES
+from wastegan.config import to_dict
 
-PRESET_DIR = Path(__file__).resolve().parent / "presets"
+__all__ = [
+    "APPLICATION_SYSTEMS", "WIRING", "Observation", "PlaceBinConfig", "SortingCell", "SortingCellConfig",
+    "SortingTrial", "TrialArtifacts", "TrialRecord", "add_application", "build_sorting_cell", "connect_by_name",
+    "load_segmenter",
+]
 
-
-@dataclasses.dataclass
-class PlaceBinConfig:
-    center: tuple[float, float] = (0.25, -0.46)  # xy of the bin centre in W (m)
-    inner_size: tuple[float, float] = (0.50, 0.40)  # inner x, y extent (m): a 35 cm cardboard piece fits
-    wall_height: float = 0.10
-    wall_thickness: float = 0.012
-    color: tuple[float, float, float, float] = (0.15, 0.35, 0.75, 1.0)
-
-
-@dataclasses.dataclass
-class SortingCellConfig:
-    """Everything that defines a cell; YAML presets in drake_systems/presets/cell_*.yaml."""
-
-    domain: str = "lab"  # scene preset name or YAML path (surface, camera, lighting, clutter)
-    width: int = 320  # camera image size (the grasp deprojection uses the same intrinsics)
-    height: int = 240
-    n_paper: int | None = None  # override the preset's paper count (None = preset range)
-    # x, y, z, yaw of base_link in W. The base stands on a pedestal of height z so the upper arm clears
-    # the work bin's near wall (0.24 m ahead of the base in the lab preset).
-    robot_base: tuple[float, float, float, float] = (0.0, 0.0, 0.10, 0.0)
-    pedestal_size: tuple[float, float] = (0.16, 0.16)
-    place_bin: PlaceBinConfig = dataclasses.field(default_factory=PlaceBinConfig)
-    suction: SuctionParams = dataclasses.field(default_factory=SuctionParams)
-    planner: PlannerParams = dataclasses.field(default_factory=PlannerParams)
-    ik: IkOptions = dataclasses.field(default_factory=IkOptions)
-    gains: Ur5Gains = dataclasses.field(default_factory=Ur5Gains)
-    max_trial_time: float = 14.0  # simulated seconds after settling before the attempt is called off
-    check_interval: float = 0.1  # simulated seconds between checks for the planner's end
-    settle_max_time: float | None = 1.5  # override the scene preset's settle.max_time (s); None keeps it
-    # rest test before the robot looks (override the preset's v_tol / w_tol; None keeps them): the
-    # dataset presets accept 5 cm/s, at which a rolling can moves several cm before the cup arrives
-    settle_v_tol: float | None = 0.01  # m/s
-    settle_w_tol: float | None = 0.2  # rad/s
-    # after the planner ends, simulate on until the contaminant is at rest (these tolerances), at
-    # most this long, so a released object is judged where it lands, not in flight
-    rest_max_time: float = 1.0
-    time_step: float | None = None  # override the preset's plant time step (s); None keeps it (2 ms: the suction
-    # force's stability bound scales with 1/h^2, and at 4 ms light sheets slip off during the lift)
-
-    def __post_init__(self):
-        if self.width < 16 or self.height < 16:
-            raise ValueError(f"camera size must be at least 16x16, got {self.width}x{self.height}")
-        if len(self.robot_base) != 4:
-            raise ValueError(f"robot_base must be [x, y, z, yaw], got {self.robot_base!r}")
-        if not self.max_trial_time > 0 or not self.check_interval > 0:
-            raise ValueError("max_trial_time and check_interval must be > 0")
-        if not self.rest_max_time >= 0:
-            raise ValueError(f"rest_max_time must be >= 0, got {self.rest_max_time!r}")
-
-    @classmethod
-    def from_yaml(cls, path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> SortingCellConfig:
-        return load_yaml(cls, path, overrides)
-
-    @classmethod
-    def preset(cls, name: str = "lab") -> SortingCellConfig:
-        """A packaged preset: ``cell_<name>.yaml`` in drake_systems/presets."""
-        path = PRESET_DIR / f"cell_{name}.yaml"
-        if not path.is_file():
-            choices = sorted(p.stem[5:] for p in PRESET_DIR.glob("cell_*.yaml"))
-            raise ValueError(f"unknown cell preset {name!r}; expected one of {', '.join(choices)}")
-        return cls.from_yaml(path)
-
-    def save(self, path: str | os.PathLike) -> None:
-        save_yaml(self, path)
-
-    def to_dict(self) -> dict[str, Any]:
-        return to_dict(self)
+APPLICATION_SYSTEMS = ("segmenter", "grasp_selector", "suction", "planner")
+# (source system, output port, destination system, input port): the module docstring's table
+WIRING: tuple[tuple[str, str, str, str], ...] = (
+    ("station", "camera.rgb_image", "segmenter", "color_image"),
+    ("station", "camera.depth_image", "segmenter", "depth_image"),
+    ("station", "camera.label_image", "segmenter", "label_image"),
+    ("segmenter", "labels", "grasp_selector", "labels"),
+    ("segmenter", "logits", "grasp_selector", "logits"),
+    ("station", "camera.depth_image", "grasp_selector", "depth_image"),
+    ("station", "camera.pose", "grasp_selector", "camera_pose"),
+    ("station", "query_object", "suction", "query"),
+    ("station", "body_spatial_velocities", "suction", "body_velocities"),
+    ("planner", "suction_command", "suction", "command"),
+    ("suction", "spatial_forces", "station", "applied_spatial_force"),
+    ("station", "ur5.state", "planner", "robot_state"),
+    ("grasp_selector", "grasp", "planner", "grasp"),
+    ("suction", "seal_quality", "planner", "seal_quality"),
+    ("suction", "attached_body", "planner", "attached_body"),
+    ("suction", "center_gap", "planner", "center_gap"),
+    ("suction", "contact_distance", "planner", "contact_distance"),
+    ("planner", "desired_state", "station", "ur5.desired_state"),
+)
 
 
 @dataclasses.dataclass
@@ -127,7 +132,7 @@ class TrialRecord:
     grasp_success: bool  # the contaminant ended inside the place bin
     held_object: int | None  # scene object index the suction lifted, None if nothing was lifted
     failure_reason: str | None
-    final_phase: str
+    final_phase: str  # the planner's Phase, by name
     # wall seconds: build, settle, perceive (render + segment + select), plan (IK + splines), execute
     # (simulating the motion), total; sim_time / settle_sim_time in simulated seconds
     timings: dict[str, float]
@@ -136,6 +141,18 @@ class TrialRecord:
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
+
+
+@dataclasses.dataclass
+class Observation:
+    """The moment the robot looks (``SortingCell.observe``): what the judge compares the attempt with."""
+
+    time: float  # sim time the attempt was started
+    rgb: np.ndarray  # (H, W, 3) uint8 camera view
+    gt_classes: np.ndarray  # (H, W) uint8 ground-truth classes (from the render labels)
+    gt_instances: np.ndarray  # (H, W) int32 scene object index per pixel, -1 = none
+    initial_positions: list[np.ndarray]  # p_W of every scene object (spec order)
+    settled: Any = None  # the SettleResult that led here (None: not settled by ``settle``)
 
 
 @dataclasses.dataclass
@@ -156,14 +173,12 @@ class TrialArtifacts:
 
         from wastegan.classes import colorize_mask
         from wastegan.grasp import GraspResult
-        from wastegan.grasp.overlay import draw_overlay
+        from wastegan.grasp.overlay import draw_grasp_marker, draw_overlay
 
         result = self.grasp_result if self.grasp_result is not None else GraspResult([], "not observed")
         view = np.ascontiguousarray(self.rgb.copy())
         for grasp in result.grasps[:1]:
-            radius = max(int(round(grasp.radius_px)), 4)
-            cv2.circle(view, grasp.pixel, radius, (255, 255, 255), 2, cv2.LINE_AA)
-            cv2.circle(view, grasp.pixel, 2, (255, 0, 0), -1, cv2.LINE_AA)
+            draw_grasp_marker(view, grasp.pixel, grasp.radius_px, dot=(255, 0, 0))
         predicted = self.predicted if self.predicted is not None else np.zeros(self.rgb.shape[:2], np.uint8)
         panels = [view, draw_overlay(self.rgb, predicted, result), colorize_mask(self.gt_classes)]
         out = np.concatenate(panels, axis=1)
@@ -177,47 +192,243 @@ class TrialArtifacts:
         return out
 
 
-def place_bin_boxes(cfg: PlaceBinConfig, floor_z: float = 0.0) -> list[StaticBox]:
-    """The place bin's four walls as static boxes (its floor is the table surface)."""
-    (cx, cy), (sx, sy), t, h = cfg.center, cfg.inner_size, cfg.wall_thickness, cfg.wall_height
-    z = floor_z + h / 2
-    return [
-        StaticBox("place_bin_wall_px", (t, sy + 2 * t, h), (cx + (sx + t) / 2, cy, z)),
-        StaticBox("place_bin_wall_nx", (t, sy + 2 * t, h), (cx - (sx + t) / 2, cy, z)),
-        StaticBox("place_bin_wall_py", (sx, t, h), (cx, cy + (sy + t) / 2, z)),
-        StaticBox("place_bin_wall_ny", (sx, t, h), (cx, cy - (sy + t) / 2, z)),
-    ]
+# -------------------------------------------------------------------------------------- the application
+def connect_by_name(builder, systems: dict[str, System], wiring=WIRING) -> list[tuple[str, str, str, str]]:
+    """Connect ``systems`` (name -> System, ``"station"`` among them) in ``builder`` by the table
+    ``wiring``: a line is connected when its destination declares the input port. Afterwards every
+    input port of the systems other than the station must be connected (else ValueError naming it).
+    Returns the lines that were connected."""
+    made = []
+    for src, out, dst, inp in wiring:
+        if src not in systems or dst not in systems or not systems[dst].HasInputPort(inp):
+            continue
+        if not systems[src].HasOutputPort(out):
+            raise ValueError(f"{dst} ({type(systems[dst]).__name__}) takes {inp!r}, which the wiring feeds from "
+                             f"{src}.{out}, but {src} ({type(systems[src]).__name__}) has no output port {out!r}")
+        builder.Connect(systems[src].GetOutputPort(out), systems[dst].GetInputPort(inp))
+        made.append((src, out, dst, inp))
+    for name, system in systems.items():
+        if name == "station":
+            continue
+        for i in range(system.num_input_ports()):
+            port = system.get_input_port(i)
+            if not builder.IsConnectedOrExported(port):
+                wired = sorted({inp for _, _, dst, inp in wiring if dst == name})
+                raise ValueError(f"{name} ({type(system).__name__}) has an input port {port.get_name()!r} that "
+                                 f"the wiring does not feed (it feeds {name} with: {', '.join(wired) or 'nothing'})")
+    return made
 
 
-def work_bin_boxes(surface) -> list[StaticBox]:
-    """The scene surface as the planner knows it: a slab under the surface and the bin walls
-    (the walls are ``drake_systems.scene.bin_walls``, which ``add_surface`` registers)."""
-    from drake_systems.scene import bin_walls
+def segmenter_system(segmenter, station: SortingStation) -> System:
+    """The default segmenter system for ``segmenter`` ("oracle" or a loaded Segmenter)."""
+    from drake_systems.perception import OracleSegmenterSystem, SegmenterSystem
 
-    boxes = [StaticBox("surface_slab", (4.0, 4.0, 0.1), (surface.center[0], surface.center[1], surface.height - 0.05))]
-    for i, (X, box) in enumerate(bin_walls(surface)):
-        center = tuple(float(v) for v in X.translation())
-        boxes.append(StaticBox(f"work_wall_{i}", (box.width(), box.depth(), box.height()), center))
-    return boxes
+    width, height = station.spec.camera.width, station.spec.camera.height
+    if isinstance(segmenter, str) and segmenter == "oracle":
+        return OracleSegmenterSystem(station.labels_to_classes, width, height)
+    return SegmenterSystem(segmenter, width, height)
 
 
+def add_application(builder, station: SortingStation, *, segmenter="oracle", grasp_params=None, ik=None,
+                    systems: dict[str, Any] | None = None) -> dict[str, System]:
+    """Add the segmenter, grasp selector, suction and planner systems to ``builder`` (which holds
+    ``station``) and wire them to it by name (``WIRING``). ``segmenter`` is "oracle" or a loaded
+    Segmenter; ``grasp_params`` default to ``station.config.default_grasp_params()``; ``ik`` is the
+    planner's ToolIk (built for the station when None); ``systems`` substitutes any of them (the
+    module docstring). Returns {name: system}; each is named after its role."""
+    from drake_systems.ik import ToolIk
+    from drake_systems.perception import GraspSelectorSystem
+    from drake_systems.suction import SuctionSystem
+
+    config = station.config
+    grasp_params = grasp_params if grasp_params is not None else config.default_grasp_params()
+    overrides = dict(systems or {})
+    unknown = sorted(set(overrides) - set(APPLICATION_SYSTEMS))
+    if unknown:
+        raise ValueError(f"systems: unknown name(s) {', '.join(unknown)}; "
+                         f"expected some of {', '.join(APPLICATION_SYSTEMS)}")
+
+    def planner(st: SortingStation) -> System:
+        tool_ik = ik if ik is not None else ToolIk(st.X_WBase, st.environment_boxes(), config.suction, config.ik)
+        return PickPlacePlanner(tool_ik, st.place_target(), config.planner, grasp_params,
+                                seal_threshold=config.suction.seal_threshold, start_time=st.spec.settle.max_time)
+
+    defaults = {
+        "segmenter": lambda st: segmenter_system(segmenter, st),
+        "grasp_selector": lambda st: GraspSelectorSystem(st.spec.camera, grasp_params),
+        "suction": lambda st: SuctionSystem(st.plant, st.cup, robot_models=[st.ur5.model]),
+        "planner": planner,
+    }
+    added: dict[str, System] = {}
+    for name in APPLICATION_SYSTEMS:
+        make = overrides.get(name, defaults[name])
+        system = make if isinstance(make, System) else make(station)
+        if not isinstance(system, System):
+            raise ValueError(f"systems[{name!r}] must be a Drake System or a callable returning one, "
+                             f"got {type(system).__name__}")
+        system.set_name(name)
+        added[name] = builder.AddSystem(system)
+    connect_by_name(builder, {"station": station, **added})
+    return added
+
+
+# ------------------------------------------------------------------------------------------- the trial
+class SortingTrial:
+    """The four public steps of a trial (module docstring) on a ``Simulator`` of a diagram that holds
+    ``station`` and the application's ``planner`` (any diagram: ``SortingCell``'s, or one built with
+    ``build_station`` + ``add_application`` and systems of one's own). ``segmenter_name`` goes into
+    the record."""
+
+    def __init__(self, station: SortingStation, planner, segmenter_name: str = "oracle"):
+        self.station, self.planner, self.segmenter_name = station, planner, segmenter_name
+        self.config, self.spec = station.config, station.spec
+        self.plant, self.scene = station.plant, station.scene
+
+    def _planner(self, root_context):
+        return self.planner, self.planner.GetMyMutableContextFromRoot(root_context)
+
+    def status(self, root_context):
+        """The planner's status (``PlannerStatus``) in ``root_context``."""
+        return self.planner.status(self.planner.GetMyContextFromRoot(root_context))
+
+    def settle(self, simulator):
+        """Step 1: park the arm at home, (re)initialize the simulator and let the scene come to rest
+        (``drake_systems.scene.settle`` with the trial's tolerances, at most ``settle.max_time``)."""
+        from drake_systems.scene import settle
+
+        planner, planner_context = self._planner(simulator.get_mutable_context())
+        planner.set_start_time(planner_context, float("inf"))  # parked until observe()
+        simulator.Initialize()
+        return settle(simulator, self.plant, self.scene, self.spec.settle)
+
+    def observe(self, simulator, settled=None) -> Observation:
+        """Step 2: record the ground truth of the view the planner is about to get (arm parked) and
+        start the attempt now."""
+        from drake_systems.scene import labels_to_instances
+
+        context = simulator.get_mutable_context()
+        rgb, _, label = self.station.render(context)
+        observation = Observation(time=context.get_time(), rgb=rgb, gt_classes=self.station.labels_to_classes(label),
+                                  gt_instances=labels_to_instances(label, self.scene) - 1,
+                                  initial_positions=self.station.body_positions(context), settled=settled)
+        planner, planner_context = self._planner(context)
+        planner.set_start_time(planner_context, observation.time)
+        return observation
+
+    def finished(self, context, observation: Observation) -> bool:
+        """Whether the attempt is over: the planner is done or failed, or ``max_trial_time`` has passed."""
+        return bool(self.status(context).finished or
+                    context.get_time() - observation.time >= self.config.max_trial_time)
+
+    def wait_for_rest(self, simulator) -> None:
+        """Simulate on until the contaminant (what the judge looks at) is at rest, at most
+        ``rest_max_time``: a released object is judged where it lands, not in flight."""
+        from drake_systems.scene import settle
+
+        contaminant = _contaminant_index(self.spec)
+        if contaminant is None:
+            return
+        rest = dataclasses.replace(self.spec.settle, max_time=self.config.rest_max_time,
+                                   check_interval=self.config.rest_check_interval)
+        settle(simulator, self.plant, self.scene, rest, objects=[contaminant])
+
+    def execute(self, simulator, observation: Observation, trace: bool = False):
+        """Step 3: advance every ``check_interval`` until ``finished``; when the planner ended, let the
+        contaminant come to rest. Returns (trace_t, trace_q): the desired joint angles sampled at
+        each check (empty unless ``trace``)."""
+        context = simulator.get_context()
+        planner_context = self.planner.GetMyContextFromRoot(context)
+        desired = self.planner.GetOutputPort("desired_state")
+        trace_t, trace_q = [], []
+        while True:
+            simulator.AdvanceTo(context.get_time() + self.config.check_interval)
+            if trace:
+                trace_t.append(context.get_time())
+                trace_q.append(desired.Eval(planner_context)[:6].copy())
+            if self.finished(context, observation):
+                break
+        if self.status(context).finished:  # let a released (or dropped) object come to rest
+            self.wait_for_rest(simulator)
+        return np.asarray(trace_t), np.asarray(trace_q).reshape(-1, 6)
+
+    def judge(self, simulator, observation: Observation, seed: int | None = None,
+              contaminant_class: int | None = None, paper_only: bool | None = None) -> TrialRecord:
+        """Step 4: the TrialRecord of the attempt in the simulator's current state (timings: what the
+        planner measured and the simulated times; ``run_trial`` adds the wall times)."""
+        context = simulator.get_context()
+        spec, scene = self.spec, self.scene
+        memory = self.status(context)
+        final = self.station.body_positions(context)
+        initial = observation.initial_positions
+        objects = [{"index": i, "class_id": o.class_id, "class_name": CLASS_NAMES[o.class_id], "mesh_seed": o.mesh_seed,
+                    "initial_position": initial[i].round(4).tolist(), "final_position": final[i].round(4).tolist(),
+                    "in_place_bin": self.station.in_place_bin(final[i])}
+                   for i, o in enumerate(spec.objects)]
+        contaminant = _contaminant_index(spec)
+        grasp = memory.grasp
+        grasp_object = None
+        if grasp is not None:
+            u, v = grasp.pixel
+            index = int(observation.gt_instances[v, u])
+            grasp_object = index if index >= 0 else None
+        target_class = None if contaminant is None else spec.objects[contaminant].class_id
+        recognized = bool(grasp is not None and contaminant is not None and grasp_object == contaminant
+                          and grasp.class_id == target_class)
+        success = bool(contaminant is not None and objects[contaminant]["in_place_bin"])
+        body_to_object = {int(b.index()): i for i, b in enumerate(scene.bodies)}
+        held = body_to_object.get(int(memory.held_body)) if memory.held_body >= 0 else None
+        phase = getattr(memory.phase, "value", memory.phase)
+        reason = memory.reason
+        if contaminant is None and grasp is None:
+            reason = None  # paper only and nothing picked: the right outcome
+        if reason is None and not memory.finished and not (contaminant is None and grasp is None):
+            reason = f"out of time in phase {phase} after {self.config.max_trial_time} s"
+        if reason is None and contaminant is not None and not success:
+            if held is not None and held != contaminant:
+                reason = f"picked object {held} ({CLASS_NAMES[spec.objects[held].class_id]}), not the contaminant"
+            else:
+                reason = "the contaminant did not end in the place bin"
+        if reason is None and contaminant is None and grasp is not None:
+            reason = "picked paper on a paper-only run (false positive)"
+        settled = observation.settled
+        timings = {"perceive": memory.perceive_s, "plan": memory.plan_s,
+                   "sim_time": context.get_time() - observation.time,
+                   "settle_sim_time": None if settled is None else settled.time}
+        return TrialRecord(
+            seed=int(spec.seed if seed is None else seed), contaminant_class=target_class,
+            paper_only=bool(contaminant is None if paper_only is None else paper_only), scene=objects,
+            target_class=target_class, grasp=None if grasp is None else grasp.to_dict(), picked=grasp is not None,
+            predicted_class=None if grasp is None else int(grasp.class_id), grasp_object=grasp_object,
+            grasp_object_class=None if grasp_object is None else spec.objects[grasp_object].class_id,
+            recognized=recognized, grasp_success=success, held_object=held, failure_reason=reason,
+            final_phase=str(phase), timings=timings, segmenter=self.segmenter_name,
+            settled=True if settled is None else bool(settled.settled))
+
+
+# --------------------------------------------------------------------------------------------- the cell
 class SortingCell:
-    """A built cell (``build_sorting_cell``): the current diagram and named handles, plus trials.
+    """A built cell (``build_sorting_cell``): the current diagram and named handles, and trials.
 
-    Handles (of the most recently built diagram): ``diagram``, ``plant``, ``scene_graph``, ``camera``
-    (the RgbdSensor), ``systems`` (dict: segmenter, grasp_selector, suction, planner, gravity_compensation,
-    camera), ``scene`` (SceneHandles), ``spec`` (SceneSpec), ``ur5``, ``cup``, ``ik``.
+    Handles (of the most recently built diagram): ``diagram``, ``station`` (the SortingStation), its
+    ``plant``, ``scene_graph``, ``camera``, ``scene`` (SceneHandles), ``spec`` (SceneSpec), ``ur5``,
+    ``cup``, ``systems`` (the application systems by name: segmenter, grasp_selector, suction,
+    planner) and ``steps`` (the SortingTrial on this diagram); ``ik`` is the planner's IK model (kept
+    across builds for the same surface).
+    ``systems`` given here substitute application systems at every build (module docstring).
     """
 
-    def __init__(self, config: SortingCellConfig, segmenter, segmenter_name: str, grasp_params, meshcat=None):
+    def __init__(self, config: SortingCellConfig, segmenter="oracle", segmenter_name: str | None = None,
+                 grasp_params=None, meshcat=None, systems: dict[str, Any] | None = None):
         self.config = config
         self.segmenter = segmenter
-        self.segmenter_name = segmenter_name
-        self.grasp_params = grasp_params
+        self.segmenter_name = segmenter_name or (segmenter if isinstance(segmenter, str) else type(segmenter).__name__)
+        self.grasp_params = grasp_params if grasp_params is not None else config.default_grasp_params()
         self.meshcat = meshcat
+        self.substitutes = dict(systems or {})
         self._ik = None
         self._ik_key = None
-        self.diagram = self.plant = self.scene_graph = self.camera = None
+        self.diagram = self.station = self.plant = self.scene_graph = self.camera = None
+        self.steps: SortingTrial | None = None  # the trial steps on the current diagram
         self.systems: dict[str, Any] = {}
         self.visualizer = None
         self.scene = self.spec = self.ur5 = self.cup = None
@@ -226,29 +437,18 @@ class SortingCell:
     # -- building -------------------------------------------------------------------------------------
     @property
     def X_WBase(self):
-        from pydrake.math import RigidTransform, RollPitchYaw
+        return robot_base_pose(self.config)
 
-        x, y, z, yaw = self.config.robot_base
-        return RigidTransform(RollPitchYaw(0.0, 0.0, yaw), [x, y, z])
-
-    def pedestal_boxes(self, floor_z: float = 0.0) -> list[StaticBox]:
-        x, y, z, _ = self.config.robot_base
-        if z - floor_z <= 1e-6:
-            return []
-        sx, sy = self.config.pedestal_size
-        return [StaticBox("robot_pedestal", (sx, sy, z - floor_z), (x, y, (z + floor_z) / 2))]
-
-    def place_target(self) -> np.ndarray:
-        """Tip position where the planner releases: above the place bin's centre."""
-        b = self.config.place_bin
-        return np.array([b.center[0], b.center[1], b.wall_height + self.config.planner.place_height])
+    @property
+    def ik(self):
+        return self._ik
 
     def ik_for(self, surface):
         """The planner's IK model for a scene surface (cached: the surface is the same every trial)."""
         from drake_systems.ik import ToolIk
+        from drake_systems.station import environment_boxes
 
-        boxes = work_bin_boxes(surface) + place_bin_boxes(self.config.place_bin, surface.height) + \
-            self.pedestal_boxes(surface.height)
+        boxes = environment_boxes(self.config, surface)
         key = tuple(boxes)
         if self._ik is None or self._ik_key != key:
             self._ik = ToolIk(self.X_WBase, boxes, self.config.suction, self.config.ik)
@@ -256,283 +456,89 @@ class SortingCell:
         return self._ik
 
     def sample_spec(self, seed: int, contaminant_class: int | None = None, paper_only: bool = False):
-        """The scene of a trial: paper + one contaminant of ``contaminant_class`` (None: the class
-        cycles with the seed, CONTAMINANTS[seed % 4]), or paper only."""
-        from drake_systems.scene import sample_scene
+        """The scene of a trial (``drake_systems.cell_config.sample_trial_scene``)."""
+        return sample_trial_scene(self.config, seed, contaminant_class, paper_only)
 
-        contaminants = self._contaminants(seed, contaminant_class, paper_only)
-        spec = sample_scene(self.config.domain, int(seed), contaminants=contaminants, n_paper=self.config.n_paper,
-                            width=self.config.width, height=self.config.height)
-        if self.config.settle_max_time is not None:
-            spec.settle = dataclasses.replace(spec.settle, max_time=float(self.config.settle_max_time))
-        if self.config.time_step is not None:
-            spec.settle = dataclasses.replace(spec.settle, time_step=float(self.config.time_step))
-        if self.config.settle_v_tol is not None:
-            spec.settle = dataclasses.replace(spec.settle, v_tol=float(self.config.settle_v_tol))
-        if self.config.settle_w_tol is not None:
-            spec.settle = dataclasses.replace(spec.settle, w_tol=float(self.config.settle_w_tol))
-        return spec
+    def build(self, spec, grasp_params=None, replay_q=None) -> SortingCell:
+        """Build the diagram for scene ``spec`` (station + application; ``grasp_params`` default to
+        the cell's) and refresh the handles.
 
-    @staticmethod
-    def _contaminants(seed: int, contaminant_class: int | None, paper_only: bool) -> list[int]:
-        if paper_only:
-            if contaminant_class is not None:
-                raise ValueError("give either contaminant_class or paper_only, not both")
-            return []
-        if contaminant_class is None:
-            return [CONTAMINANTS[int(seed) % len(CONTAMINANTS)]]
-        if contaminant_class not in CONTAMINANTS:
-            raise ValueError(f"contaminant_class must be one of {list(CONTAMINANTS)} or None, "
-                             f"got {contaminant_class!r}")
-        return [int(contaminant_class)]
-
-    def build(self, spec, replay_q=None) -> SortingCell:
-        """Build the diagram for scene ``spec`` and refresh the handles.
-
-        ``replay_q`` (a PiecewisePolynomial of the 6 joint angles) builds the same plant, scene, camera
-        and controller but drives the arm from a C++ ``TrajectorySource`` with no Python LeafSystem
-        at all (no perception, suction or planner): the baseline that measures their overhead.
+        ``replay_q`` (a PiecewisePolynomial of the 6 joint angles) builds the same station but drives
+        the arm from a C++ ``TrajectorySource`` with no Python LeafSystem at all (no perception,
+        suction or planner): the baseline that measures their overhead.
         """
-        from pydrake.geometry import Box, MeshcatVisualizer, MeshcatVisualizerParams, Role
-        from pydrake.math import RigidTransform
-        from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant
-        from pydrake.systems.controllers import InverseDynamics
         from pydrake.systems.framework import DiagramBuilder
 
-        from drake_systems.camera import add_rgbd_sensor, add_vtk_renderer
-        from drake_systems.perception import GraspSelectorSystem, SegmenterSystem
-        from drake_systems.planner import PickPlacePlanner
-        from drake_systems.scene import add_scene, labels_to_classes, plant_config
-        from drake_systems.suction import SuctionSystem, add_suction_cup
-        from drake_systems.ur5 import add_ur5
-
         start = time.perf_counter()
-        cfg = self.config
         builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
-        add_vtk_renderer(scene_graph, spec.lights, clear_color=(0.05, 0.05, 0.05), shadows=spec.shadows)
-        scene = add_scene(plant, scene_graph, spec)
-        ur5 = add_ur5(plant, self.X_WBase, gains=cfg.gains)
-        cup = add_suction_cup(plant, ur5.tool_frame, cfg.suction)
-        pedestal_color = (0.35, 0.35, 0.38, 1.0)
-        for box in place_bin_boxes(cfg.place_bin, spec.surface.height) + self.pedestal_boxes(spec.surface.height):
-            X = RigidTransform(box.center)
-            color = pedestal_color if box.name == "robot_pedestal" else cfg.place_bin.color
-            plant.RegisterVisualGeometry(plant.world_body(), X, Box(*box.size), box.name, np.array(color))
-            plant.RegisterCollisionGeometry(plant.world_body(), X, Box(*box.size), box.name, CoulombFriction(0.6, 0.5))
-        plant.Finalize()
-
-        # Gravity compensation from a model of the arm + cup alone (the held object is left to the PD).
-        control_plant = MultibodyPlant(0.0)
-        control_ur5 = add_ur5(control_plant, self.X_WBase, gains=cfg.gains)
-        add_suction_cup(control_plant, control_ur5.tool_frame, cfg.suction)
-        control_plant.Finalize()
-        gravity = builder.AddSystem(
-            InverseDynamics(control_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
-        gravity.set_name("gravity_compensation")
-        builder.Connect(plant.get_state_output_port(ur5.model), gravity.get_input_port_estimated_state())
-        builder.Connect(gravity.get_output_port_generalized_force(), plant.get_actuation_input_port(ur5.model))
-
-        camera = add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far)
+        station = builder.AddSystem(SortingStation(self.config, spec, self.meshcat))
         if replay_q is not None:
             from pydrake.systems.primitives import TrajectorySource
 
             source = builder.AddSystem(TrajectorySource(replay_q, output_derivative_order=1))
             source.set_name("replay")
-            builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(ur5.model))
-            self.diagram = builder.Build()
-            self.plant, self.scene_graph, self.camera = plant, scene_graph, camera
-            self.systems = {"replay": source, "gravity_compensation": gravity, "camera": camera}
-            self.scene, self.spec, self.ur5, self.cup = scene, spec, ur5, cup
-            self._control_plant = control_plant
-            self.build_s = time.perf_counter() - start
-            return self
-        segmenter = builder.AddSystem(SegmenterSystem(self.segmenter, lambda label: labels_to_classes(label, scene),
-                                                      spec.camera.width, spec.camera.height))
-        segmenter.set_name("segmenter")
-        builder.Connect(camera.color_image_output_port(), segmenter.GetInputPort("color_image"))
-        builder.Connect(camera.label_image_output_port(), segmenter.GetInputPort("label_image"))
-        selector = builder.AddSystem(GraspSelectorSystem(spec.camera, self.grasp_params))
-        selector.set_name("grasp_selector")
-        builder.Connect(segmenter.GetOutputPort("labels"), selector.GetInputPort("labels"))
-        builder.Connect(segmenter.GetOutputPort("logits"), selector.GetInputPort("logits"))
-        builder.Connect(camera.depth_image_32F_output_port(), selector.GetInputPort("depth_image"))
-        builder.Connect(camera.body_pose_in_world_output_port(), selector.GetInputPort("camera_pose"))
-
-        suction = builder.AddSystem(SuctionSystem(plant, cup, robot_models=[ur5.model]))
-        suction.set_name("suction")
-        builder.Connect(scene_graph.get_query_output_port(), suction.get_query_input_port())
-        builder.Connect(plant.get_body_spatial_velocities_output_port(), suction.get_body_velocities_input_port())
-        builder.Connect(suction.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
-
-        # The stand-off and push-past distances are grasp parameters (tuned with the grasp selection).
-        planner_params = dataclasses.replace(
-            cfg.planner, seal_threshold=cfg.suction.seal_threshold,
-            approach_offset=float(getattr(self.grasp_params, "approach_offset_m", cfg.planner.approach_offset)),
-            descend_offset=float(getattr(self.grasp_params, "descend_offset_m", cfg.planner.descend_offset)))
-        planner = builder.AddSystem(PickPlacePlanner(self.ik_for(spec.surface), self.place_target(), planner_params))
-        planner.set_name("planner")
-        builder.Connect(plant.get_state_output_port(ur5.model), planner.GetInputPort("robot_state"))
-        builder.Connect(selector.GetOutputPort("grasp"), planner.GetInputPort("grasp"))
-        builder.Connect(suction.GetOutputPort("seal_quality"), planner.GetInputPort("seal_quality"))
-        builder.Connect(suction.GetOutputPort("attached_body"), planner.GetInputPort("attached_body"))
-        builder.Connect(suction.GetOutputPort("center_gap"), planner.GetInputPort("center_gap"))
-        builder.Connect(suction.GetOutputPort("contact_distance"), planner.GetInputPort("contact_distance"))
-        builder.Connect(planner.GetOutputPort("desired_state"), plant.get_desired_state_input_port(ur5.model))
-        builder.Connect(planner.GetOutputPort("suction_command"), suction.get_command_input_port())
-
-        self.visualizer = None
-        if self.meshcat is not None:
-            self.meshcat.Delete()
-            params = MeshcatVisualizerParams(role=Role.kIllustration, publish_period=1 / 30)
-            self.visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, self.meshcat, params)
-
+            builder.Connect(source.get_output_port(), station.GetInputPort("ur5.desired_state"))
+            systems = {"replay": source}
+        else:
+            systems = add_application(builder, station, segmenter=self.segmenter,
+                                      grasp_params=grasp_params if grasp_params is not None else self.grasp_params,
+                                      ik=self.ik_for(spec.surface), systems=self.substitutes)
         self.diagram = builder.Build()
-        self.plant, self.scene_graph, self.camera = plant, scene_graph, camera
-        self.systems = {"segmenter": segmenter, "grasp_selector": selector, "suction": suction, "planner": planner,
-                        "gravity_compensation": gravity, "camera": camera}
-        self.scene, self.spec, self.ur5, self.cup = scene, spec, ur5, cup
-        self._control_plant = control_plant  # InverseDynamics refers to it; keep it alive with the diagram
+        self.diagram.set_name("sorting_cell")
+        self.station, self.systems, self.spec = station, systems, spec
+        self.steps = SortingTrial(station, systems["planner"], self.segmenter_name) if "planner" in systems else None
+        self.plant, self.scene_graph, self.camera = station.plant, station.scene_graph, station.camera
+        self.scene, self.ur5, self.cup, self.visualizer = station.scene, station.ur5, station.cup, station.visualizer
         self.build_s = time.perf_counter() - start
         return self
 
-    @property
-    def ik(self):
-        return self._ik
-
     # -- one trial ------------------------------------------------------------------------------------
     def run_trial(self, seed: int, contaminant_class: int | None = None, paper_only: bool = False,
-                  keep_images: bool = False, record: bool = False):
+                  keep_images: bool = False, record: bool = False, grasp_params=None):
         """One pick attempt on a freshly settled scene -> TrialRecord (and TrialArtifacts with
-        ``keep_images=True``, as a tuple). ``record=True`` records the Meshcat animation (needs a
-        meshcat at build time); ``publish_recording`` then makes it playable / exportable."""
+        ``keep_images=True``, as a tuple): build, then ``steps``' settle, observe, execute, judge.
+        ``grasp_params`` replace the cell's for this trial only. ``record=True`` records the Meshcat
+        animation (needs a meshcat at build time); ``publish_recording`` then makes it playable."""
         from pydrake.systems.analysis import Simulator
 
-        from drake_systems.camera import render_images
-        from drake_systems.scene import labels_to_classes, labels_to_instances, settle
-
         t_total = time.perf_counter()
-        spec = self.sample_spec(seed, contaminant_class, paper_only)
-        self.build(spec)
-        plant, planner = self.plant, self.systems["planner"]
+        self.build(self.sample_spec(seed, contaminant_class, paper_only), grasp_params=grasp_params)
+        steps = self.steps
         simulator = Simulator(self.diagram)
-        context = simulator.get_mutable_context()
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetPositions(plant_context, self.ur5.model, planner.home_q)
-        planner_context = planner.GetMyMutableContextFromRoot(context)
-        planner.set_start_time(planner_context, float("inf"))  # parked until the scene has settled
         if record and self.visualizer is not None:
             self.visualizer.StartRecording()
-        simulator.Initialize()
-
         start = time.perf_counter()
-        settled = settle(simulator, plant, self.scene, spec.settle)
+        settled = steps.settle(simulator)
         settle_s = time.perf_counter() - start
-
-        # Ground truth of the observation: the view the planner is about to get (arm parked).
-        rgb, _, label = render_images(self.camera, context)
-        gt_classes = labels_to_classes(label, self.scene)
-        gt_instances = labels_to_instances(label, self.scene) - 1  # object index, -1 = none
-        initial = [plant.EvalBodyPoseInWorld(plant_context, b).translation().copy() for b in self.scene.bodies]
-
-        t0 = context.get_time()
-        planner.set_start_time(planner_context, t0)
-        desired = planner.GetOutputPort("desired_state")
-        trace_t, trace_q = [], []
+        observation = steps.observe(simulator, settled)
         start = time.perf_counter()
-        while True:
-            simulator.AdvanceTo(context.get_time() + self.config.check_interval)
-            if keep_images:
-                trace_t.append(context.get_time())
-                trace_q.append(desired.Eval(planner_context)[:6].copy())
-            memory = planner.status(planner_context)
-            if memory.finished or context.get_time() - t0 >= self.config.max_trial_time:
-                break
-        if memory.finished:  # let a released (or dropped) object come to rest before judging
-            self._wait_for_rest(simulator, plant_context, spec)
+        trace_t, trace_q = steps.execute(simulator, observation, trace=keep_images)
         sim_s = time.perf_counter() - start
         if record and self.visualizer is not None:
             self.visualizer.StopRecording()
-        memory = planner.status(planner_context)
-        record_ = self._judge(seed, contaminant_class, paper_only, spec, memory, gt_instances, initial, plant_context)
-        record_.settled = bool(settled.settled)
+        record_ = steps.judge(simulator, observation, seed, contaminant_class, paper_only)
+        t = record_.timings
         record_.timings = {
-            "build": self.build_s, "settle": settle_s, "perceive": memory.perceive_s, "plan": memory.plan_s,
-            "execute": max(sim_s - memory.perceive_s - memory.plan_s, 0.0),
-            "total": time.perf_counter() - t_total,
-            "sim_time": context.get_time() - t0, "settle_sim_time": settled.time,
+            "build": self.build_s, "settle": settle_s, "perceive": t["perceive"], "plan": t["plan"],
+            "execute": max(sim_s - t["perceive"] - t["plan"], 0.0), "total": time.perf_counter() - t_total,
+            "sim_time": t["sim_time"], "settle_sim_time": t["settle_sim_time"],
         }
         if not keep_images:
             return record_
-        last = self.systems["segmenter"].last
+        last = getattr(self.systems["segmenter"], "last", None)
         predicted = None if last is None else last.labels
-        return record_, TrialArtifacts(rgb, gt_classes, predicted, memory.grasp_result,
-                                       np.asarray(trace_t), np.asarray(trace_q).reshape(-1, 6))
-
-    def _wait_for_rest(self, simulator, plant_context, spec) -> None:
-        """Simulate on until the contaminant (what the judge looks at) is at rest, at most
-        ``rest_max_time``: a released object is judged where it lands, not in flight."""
-        contaminant = next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
-        if contaminant is None:
-            return
-        body = self.scene.bodies[contaminant]
-        context = simulator.get_context()
-        end = context.get_time() + self.config.rest_max_time
-        while context.get_time() < end - 1e-9:
-            simulator.AdvanceTo(min(context.get_time() + 0.05, end))
-            V = self.plant.EvalBodySpatialVelocityInWorld(plant_context, body)
-            speed, spin = np.linalg.norm(V.translational()), np.linalg.norm(V.rotational())
-            if speed < spec.settle.v_tol and spin < spec.settle.w_tol:
-                break
+        memory = steps.status(simulator.get_context())
+        return record_, TrialArtifacts(observation.rgb, observation.gt_classes, predicted, memory.grasp_result,
+                                       trace_t, trace_q)
 
     def publish_recording(self) -> None:
         if self.visualizer is not None:
             self.visualizer.PublishRecording()
 
-    def _judge(self, seed, contaminant_class, paper_only, spec, memory, gt_instances, initial, plant_context):
-        plant, scene = self.plant, self.scene
-        final = [plant.EvalBodyPoseInWorld(plant_context, b).translation().copy() for b in scene.bodies]
-        objects = [{"index": i, "class_id": o.class_id, "class_name": CLASS_NAMES[o.class_id], "mesh_seed": o.mesh_seed,
-                    "initial_position": initial[i].round(4).tolist(), "final_position": final[i].round(4).tolist(),
-                    "in_place_bin": self._in_place_bin(final[i])}
-                   for i, o in enumerate(spec.objects)]
-        contaminant = next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
-        grasp = memory.grasp
-        grasp_object = None
-        if grasp is not None:
-            u, v = grasp.pixel
-            index = int(gt_instances[v, u])
-            grasp_object = index if index >= 0 else None
-        target_class = None if contaminant is None else spec.objects[contaminant].class_id
-        recognized = bool(grasp is not None and contaminant is not None and grasp_object == contaminant
-                          and grasp.class_id == target_class)
-        success = bool(contaminant is not None and objects[contaminant]["in_place_bin"])
-        body_to_object = {int(b.index()): i for i, b in enumerate(scene.bodies)}
-        held = body_to_object.get(int(memory.held_body)) if memory.held_body >= 0 else None
-        reason = memory.reason
-        if contaminant is None and grasp is None:
-            reason = None  # paper only and nothing picked: the right outcome
-        if reason is None and memory.phase not in ("DONE", "FAILED") and not (contaminant is None and grasp is None):
-            reason = f"out of time in phase {memory.phase} after {self.config.max_trial_time} s"
-        if reason is None and contaminant is not None and not success:
-            if held is not None and held != contaminant:
-                reason = f"picked object {held} ({CLASS_NAMES[spec.objects[held].class_id]}), not the contaminant"
-            else:
-                reason = "the contaminant did not end in the place bin"
-        if reason is None and contaminant is None and grasp is not None:
-            reason = "picked paper on a paper-only run (false positive)"
-        return TrialRecord(
-            seed=int(seed), contaminant_class=target_class, paper_only=bool(paper_only), scene=objects,
-            target_class=target_class, grasp=None if grasp is None else grasp.to_dict(), picked=grasp is not None,
-            predicted_class=None if grasp is None else int(grasp.class_id), grasp_object=grasp_object,
-            grasp_object_class=None if grasp_object is None else spec.objects[grasp_object].class_id,
-            recognized=recognized, grasp_success=success, held_object=held, failure_reason=reason,
-            final_phase=memory.phase, timings={}, segmenter=self.segmenter_name)
 
-    def _in_place_bin(self, p_W: np.ndarray) -> bool:
-        b = self.config.place_bin
-        (cx, cy), (sx, sy) = b.center, b.inner_size
-        return bool(abs(p_W[0] - cx) <= sx / 2 and abs(p_W[1] - cy) <= sy / 2 and p_W[2] <= b.wall_height)
+def _contaminant_index(spec) -> int | None:
+    """Index of the scene's contaminant (the first object that is not background), None if none."""
+    return next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
 
 
 def load_segmenter(segmenter) -> tuple[Any, str]:
@@ -552,13 +558,13 @@ def load_segmenter(segmenter) -> tuple[Any, str]:
 
 
 def build_sorting_cell(config: SortingCellConfig | None = None, segmenter="oracle", grasp_params=None, meshcat=None,
-                       seed: int = 0, contaminant_class: int | None = None, paper_only: bool = False) -> SortingCell:
-    """Build a cell and its diagram for the scene of ``seed`` (``run_trial`` rebuilds per trial)."""
-    from wastegan.grasp import GraspParams
-
+                       seed: int = 0, contaminant_class: int | None = None, paper_only: bool = False,
+                       systems: dict[str, Any] | None = None) -> SortingCell:
+    """Build a cell and its diagram for the scene of ``seed`` (``run_trial`` rebuilds per trial).
+    ``grasp_params`` default to ``config.default_grasp_params()``; ``systems`` substitutes
+    application systems (module docstring)."""
     config = config or SortingCellConfig()
-    grasp_params = grasp_params or GraspParams(cup_radius_m=config.suction.radius)
     model, name = load_segmenter(segmenter)
-    cell = SortingCell(config, model, name, grasp_params, meshcat)
+    cell = SortingCell(config, model, name, grasp_params, meshcat, systems)
     cell.build(cell.sample_spec(seed, contaminant_class, paper_only))
     return cell

@@ -1,16 +1,23 @@
-"""Perception LeafSystems of the sorting cell: the segmenter and the suction grasp selector.
+"""Perception LeafSystems of the sorting cell: the segmenters and the suction grasp selector.
 
-``SegmenterSystem``: colour image (+ render label image) in; ``labels`` (H, W) uint8,
-``confidence`` (H, W) float32 (softmax probability of the predicted class) and ``logits``
-(C, H, W) float32 or None out. With a checkpoint it calls ``wastegan.seg.Segmenter.predict``; the
-``"oracle"`` segmenter reads the ground truth from the render label image (confidence 1, logits None,
-which ``select_grasps`` treats as ground truth).
+Segmenters (each outputs ``labels`` (H, W) uint8, ``confidence`` (H, W) float32, the softmax
+probability of the predicted class, and ``logits`` (C, H, W) float32 or None):
+
+* ``SegmenterSystem``: a loaded ``wastegan.seg.Segmenter``; its one input is ``color_image``, the
+  camera's RGB image. It never sees the ground truth.
+* ``OracleSegmenterSystem``: the ground truth; its one input is ``label_image``, the render label
+  image, mapped to ZeroWaste ids (confidence 1, logits None, which ``select_grasps`` treats as
+  ground truth).
+
+The cell connects a segmenter's inputs by name (``drake_systems.cell.WIRING``), so the learned
+segmenter is never connected to the label image, and a user's own segmenter LeafSystem may declare
+``color_image``, ``depth_image`` and/or ``label_image`` inputs and ``labels`` / ``logits`` outputs.
 
 ``GraspSelectorSystem``: labels, logits, depth image and the camera pose in; the ``GraspResult`` of
 ``wastegan.grasp.select_grasps`` out (intrinsics from the cell's ``PinholeCamera``, pose from the
 sensor's ``body_pose_in_world`` port).
 
-Both compute lazily in a Drake cache entry that depends only on their inputs: the network runs when
+All compute lazily in a Drake cache entry that depends only on their inputs: the network runs when
 someone asks for the output after the inputs changed, i.e. once per observation when the planner
 reads the grasp once (never on every simulation step). ``last_seconds`` records the wall time of the
 most recent computation.
@@ -45,26 +52,16 @@ def softmax_confidence(logits: np.ndarray) -> np.ndarray:
     return (1.0 / exp.sum(axis=0)).astype(np.float32)  # exp(max - max) = 1 over the partition sum
 
 
-class SegmenterSystem(LeafSystem):
-    """Segmenter as a LeafSystem; ``segmenter`` is a loaded ``Segmenter`` or the string ``"oracle"``.
+class _SegmenterBase(LeafSystem):
+    """The outputs every segmenter system shares, computed once per input change in a cache entry.
+    A subclass declares its one input port, then calls ``_declare_outputs`` with it."""
 
-    ``label_to_class`` maps the (H, W) int16 render label image to ZeroWaste class ids; the oracle
-    uses it (and it documents which render labels are scene geometry).
-    """
+    is_oracle = False
 
-    def __init__(self, segmenter, label_to_class, width: int, height: int):
-        super().__init__()
-        self._segmenter = segmenter
-        self._oracle = isinstance(segmenter, str) and segmenter == "oracle"
-        if isinstance(segmenter, str) and not self._oracle:
-            raise ValueError(f"segmenter must be a Segmenter or 'oracle', got {segmenter!r}")
-        self._label_to_class = label_to_class
-        self._color = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
-        self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I(width, height)))
+    def _declare_outputs(self, width: int, height: int, input_port) -> None:
         empty = Segmentation(np.zeros((height, width), np.uint8), np.zeros((height, width), np.float32), None)
-        inputs = {self._label.ticket()} if self._oracle else {self._color.ticket()}
         self._cache = self.DeclareCacheEntry("segmentation", ValueProducer(
-            allocate=lambda: AbstractValue.Make(empty), calc=self._compute), inputs)
+            allocate=lambda: AbstractValue.Make(empty), calc=self._calc), {input_port.ticket()})
         ticket = {self._cache.ticket()}
         self.DeclareAbstractOutputPort("labels", lambda: AbstractValue.Make(empty.labels),
                                        lambda c, o: o.set_value(self._get(c).labels), ticket)
@@ -76,27 +73,55 @@ class SegmenterSystem(LeafSystem):
         self.evaluations = 0
         self.last: Segmentation | None = None  # the most recent result (for montages and records)
 
-    @property
-    def is_oracle(self) -> bool:
-        return self._oracle
-
     def _get(self, context) -> Segmentation:
         return self._cache.Eval(context)
 
-    def _compute(self, context, value) -> None:
+    def _segment(self, context) -> Segmentation:
+        raise NotImplementedError
+
+    def _calc(self, context, value) -> None:
         start = time.perf_counter()
-        if self._oracle:
-            label = self._label.Eval(context).data[..., 0]
-            labels = self._label_to_class(label)
-            seg = Segmentation(labels, np.ones(labels.shape, np.float32), None)
-        else:
-            rgb = np.ascontiguousarray(self._color.Eval(context).data[..., :3])
-            labels, logits = self._segmenter.predict(rgb)
-            seg = Segmentation(labels, softmax_confidence(logits), logits)
+        seg = self._segment(context)
         seg.seconds = self.last_seconds = time.perf_counter() - start
         self.evaluations += 1
         self.last = seg
         value.set_value(seg)
+
+
+class SegmenterSystem(_SegmenterBase):
+    """A learned segmenter (a loaded ``wastegan.seg.Segmenter``: anything with ``predict(rgb) ->
+    (labels, logits)``) as a LeafSystem. Its one input is ``color_image``."""
+
+    def __init__(self, segmenter, width: int, height: int):
+        super().__init__()
+        if isinstance(segmenter, str) or not hasattr(segmenter, "predict"):
+            raise ValueError(f"SegmenterSystem needs a loaded Segmenter (OracleSegmenterSystem is the ground "
+                             f"truth), got {segmenter!r}")
+        self._segmenter = segmenter
+        self._color = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
+        self._declare_outputs(width, height, self._color)
+
+    def _segment(self, context) -> Segmentation:
+        rgb = np.ascontiguousarray(self._color.Eval(context).data[..., :3])
+        labels, logits = self._segmenter.predict(rgb)
+        return Segmentation(labels, softmax_confidence(logits), logits)
+
+
+class OracleSegmenterSystem(_SegmenterBase):
+    """The ground truth as a segmenter: its one input is ``label_image`` (the render labels), which
+    ``label_to_class`` maps to ZeroWaste ids (``drake_systems.scene.labels_to_classes``)."""
+
+    is_oracle = True
+
+    def __init__(self, label_to_class, width: int, height: int):
+        super().__init__()
+        self._label_to_class = label_to_class
+        self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I(width, height)))
+        self._declare_outputs(width, height, self._label)
+
+    def _segment(self, context) -> Segmentation:
+        labels = self._label_to_class(self._label.Eval(context).data[..., 0])
+        return Segmentation(labels, np.ones(labels.shape, np.float32), None)
 
 
 class GraspSelectorSystem(LeafSystem):

@@ -9,14 +9,16 @@ Phases (one attempt per simulation)::
 
 * OBSERVE reads the ``grasp`` input exactly once (that evaluation renders the camera and runs the
   segmenter and the grasp selector upstream) and solves every IK pose of the attempt: the pre-grasp
-  ``approach_offset`` above the grasp point along its normal, waypoints of the straight descent along
-  the approach direction down to ``descend_offset`` past the surface, the lift pose and the pose above
-  the place bin.
+  ``approach_offset_m`` above the grasp point along its normal, waypoints of the straight descent along
+  the approach direction down to ``descend_offset_m`` past the surface, the lift pose and the pose above
+  the place bin. The two offsets are grasp parameters (``wastegan.grasp.GraspParams``, tuned with the
+  grasp selection); everything else about the motion is ``PlannerParams``.
 * Motions between IK poses are joint-space cubic splines (``PiecewisePolynomial``,
   ``CubicWithContinuousSecondDerivatives``, zero end velocities), timed by the largest joint
   displacement over ``joint_speed``; the desired state output is the spline and its derivative at the
   context time, tracked by the plant's stiff PD actuators.
-* DESCEND stops where the cup touches the surface with a seal (``seal_quality >= seal_threshold`` and
+* DESCEND stops where the cup touches the surface with a seal (``seal_quality >= seal_threshold``, the
+  suction cup's own threshold, ``SuctionParams.seal_threshold``, and
   the lip touching: the lip centre within ``contact_gap`` or any lip-ring point in contact, which
   also detects a touch over a dip where the centre never reaches the surface; or a seal at the end
   of the descent) and holds; without a seal it presses on at most ``press_depth`` past the first
@@ -29,14 +31,18 @@ Phases (one attempt per simulation)::
   desired state follows the spline at the context time (a held sample would jolt the stiff PD).
 
 The state machine runs as a periodic unrestricted update every ``period`` seconds; its memory is one
-abstract state value. Wall time spent on perception and planning is recorded in the status (the
-cell's timings).
+abstract state value (a ``PlannerStatus``, read through the index its declaration returned; the phase
+is a ``Phase``). The attempt begins ``start_delay`` after ``start_time`` (a constructor argument, and
+``set_start_time`` on a context; ``inf`` keeps the arm parked). Wall time spent on perception and
+planning is recorded in the status (the cell's timings).
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import enum
+import math
 import time
 
 import numpy as np
@@ -46,8 +52,25 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_systems.ik import IkResult, ToolIk
 
-PHASES = ("HOME", "OBSERVE", "APPROACH", "DESCEND", "SUCTION", "LIFT", "TRANSFER", "RELEASE", "RETURN", "DONE",
-          "FAILED")
+
+class Phase(enum.Enum):
+    """The planner's phases (module docstring); ``value`` is the name records carry."""
+
+    HOME = "HOME"
+    OBSERVE = "OBSERVE"
+    APPROACH = "APPROACH"
+    DESCEND = "DESCEND"
+    SUCTION = "SUCTION"
+    LIFT = "LIFT"
+    TRANSFER = "TRANSFER"
+    RELEASE = "RELEASE"
+    RETURN = "RETURN"
+    DONE = "DONE"
+    FAILED = "FAILED"
+
+
+FINAL_PHASES = (Phase.DONE, Phase.FAILED)
+VACUUM_PHASES = (Phase.SUCTION, Phase.LIFT, Phase.TRANSFER)  # the suction command is on
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +84,8 @@ class PlannerParams:
     approach_speed: float = 0.25  # ... and above it (m/s): the cup stops within ~1 mm of the first touch
     slow_zone: float = 0.015  # descend slowly from this far above the grasp point (m)
     descend_waypoints: int = 4  # IK waypoints on the descent line (straight in task space; >= 3)
-    approach_offset: float = 0.08  # pre-grasp stand-off along the surface normal (m); the cell takes
-    descend_offset: float = 0.01  # ... these two (descent aims this far past the surface) from GraspParams
+    # (the pre-grasp stand-off and how far the descent aims past the surface are GraspParams'
+    # approach_offset_m and descend_offset_m; the seal threshold is SuctionParams.seal_threshold)
     approach_cone_deg: float = 8.0  # tool axis within this angle of the grasp approach direction
     lift_height: float = 0.20  # lift the held object this high above the grasp point (m)
     lift_time: float = 0.5  # shortest lift (s): a gentle start peels a light sheet off the clutter intact
@@ -71,30 +94,26 @@ class PlannerParams:
     suction_dwell: float = 0.15  # vacuum build-up time before lifting (s)
     release_dwell: float = 0.3  # time for the object to drop after the vacuum is off (s)
     blow_off_time: float = 0.1  # release starts with a blow-off pulse this long (s)
-    seal_threshold: float = 0.5  # seal quality that ends the descent ...
-    contact_gap: float = 0.0015  # ... once the lip centre is this close to the surface (m)
+    contact_gap: float = 0.0015  # a seal ends the descent once the lip centre is this close to the surface (m)
     press_depth: float = 0.004  # after touching, press on at most this far for the lip to seal (m)
     return_home: bool = False  # drive back home after the release (False: DONE once released)
 
     def __post_init__(self):
         if len(self.home_q) != 6:
             raise ValueError(f"planner.home_q must hold 6 joint angles, got {len(self.home_q)}")
-        for name in ("period", "joint_speed", "min_move_time", "descend_speed", "approach_offset", "lift_height",
-                     "place_height"):
+        for name in ("period", "joint_speed", "min_move_time", "descend_speed", "approach_speed", "slow_zone",
+                     "lift_height", "place_height"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"planner.{name} must be > 0, got {getattr(self, name)!r}")
         if int(self.descend_waypoints) < 3:
             raise ValueError(f"planner.descend_waypoints must be >= 3, got {self.descend_waypoints!r}")
-        if not 0 < self.slow_zone < self.approach_offset or not self.approach_speed > 0:
-            raise ValueError(f"planner.slow_zone must lie in (0, approach_offset={self.approach_offset}) and "
-                             f"approach_speed be > 0, got {self.slow_zone!r}, {self.approach_speed!r}")
 
 
 @dataclasses.dataclass
 class PlannerStatus:
     """The planner's memory and its public record of the attempt."""
 
-    phase: str = "HOME"
+    phase: Phase = Phase.HOME
     start_time: float = 0.0  # sim time the attempt may start (the cell sets it once the scene settled)
     reason: str | None = None  # why the attempt failed (None while running or after success)
     grasp: object = None  # the SuctionGrasp chosen at OBSERVE (None if none)
@@ -113,7 +132,7 @@ class PlannerStatus:
 
     @property
     def finished(self) -> bool:
-        return self.phase in ("DONE", "FAILED")
+        return self.phase in FINAL_PHASES
 
     def __deepcopy__(self, memo):  # trajectories and grasps are never mutated: share them
         new = copy.copy(self)
@@ -129,23 +148,37 @@ class PickPlacePlanner(LeafSystem):
              ``seal_quality`` (1), ``attached_body`` (1), ``center_gap`` (1), ``contact_distance`` (1).
     Outputs: ``desired_state`` (12, into the plant's desired state port), ``suction_command`` (1),
              ``status`` (abstract PlannerStatus).
+
+    ``grasp_params`` gives the approach and descend offsets (default ``GraspParams()``),
+    ``seal_threshold`` the seal quality that ends the descent (default ``SuctionParams()``'s), and
+    ``start_time`` the sim time the attempt may begin in a default context.
     """
 
-    def __init__(self, ik: ToolIk, place_W: np.ndarray, params: PlannerParams | None = None):
+    def __init__(self, ik: ToolIk, place_W: np.ndarray, params: PlannerParams | None = None, grasp_params=None,
+                 seal_threshold: float | None = None, start_time: float = 0.0):
         super().__init__()
+        from drake_systems.suction import SuctionParams
+        from wastegan.grasp import GraspParams, GraspResult
+
         self._ik = ik
         self._params = p = params or PlannerParams()
+        grasp_params = grasp_params if grasp_params is not None else GraspParams()
+        self._approach_offset = float(grasp_params.approach_offset_m)
+        self._descend_offset = float(grasp_params.descend_offset_m)
+        if not 0 < p.slow_zone < self._approach_offset:
+            raise ValueError(f"planner.slow_zone ({p.slow_zone}) must lie in (0, approach_offset_m="
+                             f"{self._approach_offset}): the slow part of the descent starts below the pre-grasp")
+        self._seal_threshold = float(SuctionParams().seal_threshold if seal_threshold is None else seal_threshold)
         self._place_W = np.asarray(place_W, float)  # tip position above the place bin
         self._home = np.asarray(p.home_q, float)
         self._robot_state = self.DeclareVectorInputPort("robot_state", 12)
-        from wastegan.grasp import GraspResult
-
         self._grasp = self.DeclareAbstractInputPort("grasp", AbstractValue.Make(GraspResult([], "not evaluated")))
         self._seal = self.DeclareVectorInputPort("seal_quality", 1)
         self._attached = self.DeclareVectorInputPort("attached_body", 1)
         self._gap = self.DeclareVectorInputPort("center_gap", 1)
         self._contact = self.DeclareVectorInputPort("contact_distance", 1)
-        self._memory = self.DeclareAbstractState(AbstractValue.Make(PlannerStatus(hold_q=self._home.copy())))
+        self._memory = self.DeclareAbstractState(AbstractValue.Make(
+            PlannerStatus(hold_q=self._home.copy(), start_time=float(start_time))))
         self.DeclarePeriodicUnrestrictedUpdateEvent(p.period, 0.0, self._update)
         self.DeclareVectorOutputPort("desired_state", 12, self._calc_desired,
                                      {self.abstract_state_ticket(self._memory), self.time_ticket()})
@@ -163,16 +196,31 @@ class PickPlacePlanner(LeafSystem):
     def home_q(self) -> np.ndarray:
         return self._home.copy()
 
+    @property
+    def approach_offset(self) -> float:
+        return self._approach_offset
+
+    @property
+    def descend_offset(self) -> float:
+        return self._descend_offset
+
+    @property
+    def seal_threshold(self) -> float:
+        return self._seal_threshold
+
     def status(self, context) -> PlannerStatus:
-        return context.get_abstract_state(0).get_value()
+        """The planner's memory in ``context`` (its own context)."""
+        return context.get_abstract_state(self._memory).get_value()
 
     def set_start_time(self, context, t: float) -> None:
         """Let the attempt begin at sim time ``t`` (``inf`` keeps the arm parked)."""
-        context.get_mutable_abstract_state(0).get_mutable_value().start_time = float(t)
+        if math.isnan(t):
+            raise ValueError("start time must be a number or inf, got nan")
+        context.get_mutable_abstract_state(self._memory).get_mutable_value().start_time = float(t)
 
     # -- outputs -------------------------------------------------------------------------------------
     def _calc_desired(self, context, output: BasicVector):
-        memory: PlannerStatus = context.get_abstract_state(0).get_value()
+        memory = self.status(context)
         traj = memory.trajectory
         if traj is None:
             output.SetFromVector(np.concatenate([memory.hold_q, np.zeros(6)]))
@@ -181,23 +229,23 @@ class PickPlacePlanner(LeafSystem):
         output.SetFromVector(np.concatenate([traj.value(t)[:, 0], traj.EvalDerivative(t, 1)[:, 0]]))
 
     def _calc_command(self, context, output: BasicVector):
-        output.SetAtIndex(0, context.get_abstract_state(0).get_value().command)
+        output.SetAtIndex(0, self.status(context).command)
 
     def _sample(self, memory: PlannerStatus, t: float) -> None:
         """Store the suction command to hold until the next update."""
-        if memory.phase in ("SUCTION", "LIFT", "TRANSFER"):
+        if memory.phase in VACUUM_PHASES:
             memory.command = 1.0
-        elif memory.phase == "RELEASE" and t - memory.phase_start < self._params.blow_off_time:
+        elif memory.phase is Phase.RELEASE and t - memory.phase_start < self._params.blow_off_time:
             memory.command = -1.0  # blow-off pulse: light films otherwise cling to the lip
         else:
             memory.command = 0.0
 
     def _calc_status(self, context, output):
-        output.set_value(context.get_abstract_state(0).get_value())
+        output.set_value(self.status(context))
 
     # -- the state machine -----------------------------------------------------------------------------
     def _update(self, context, state):
-        memory: PlannerStatus = copy.deepcopy(context.get_abstract_state(0).get_value())
+        memory: PlannerStatus = copy.deepcopy(self.status(context))
         if memory.finished:
             return
         t = context.get_time()
@@ -205,11 +253,11 @@ class PickPlacePlanner(LeafSystem):
         p = self._params
         motion_done = memory.trajectory is None or t >= memory.trajectory.end_time()
         phase = memory.phase
-        if phase == "HOME" and t >= memory.start_time + p.start_delay:
+        if phase is Phase.HOME and t >= memory.start_time + p.start_delay:
             self._observe_and_plan(context, memory, q, t)
-        elif phase == "APPROACH" and motion_done:
-            self._enter(memory, "DESCEND", t, self._descent(memory, t))
-        elif phase == "DESCEND":
+        elif phase is Phase.APPROACH and motion_done:
+            self._enter(memory, Phase.DESCEND, t, self._descent(memory, t))
+        elif phase is Phase.DESCEND:
             seal = float(self._seal.Eval(context)[0])
             # the lip touches: its centre is within contact_gap, or any lip point is in contact
             touching = float(self._gap.Eval(context)[0]) <= p.contact_gap or \
@@ -219,44 +267,44 @@ class PickPlacePlanner(LeafSystem):
             # after the first touch the cup may press on by at most press_depth to let the lip conform
             pressed_out = memory.touch_time is not None and \
                 (t - memory.touch_time) * p.descend_speed >= p.press_depth
-            if seal >= p.seal_threshold and (touching or motion_done):
+            if seal >= self._seal_threshold and (touching or motion_done):
                 memory.seal_quality = seal
                 memory.trajectory, memory.hold_q = None, q.copy()
-                self._enter(memory, "SUCTION", t)
+                self._enter(memory, Phase.SUCTION, t)
             elif motion_done or pressed_out:
                 memory.seal_quality = seal
-                self._fail(memory, t, f"no seal at the grasp point (seal quality {seal:.2f} < {p.seal_threshold})")
+                self._fail(memory, t, f"no seal at the grasp point (seal quality {seal:.2f} < {self._seal_threshold})")
                 memory.hold_q = q.copy()  # stay where the cup is instead of pressing on
-        elif phase == "SUCTION" and t - memory.phase_start >= p.suction_dwell:
+        elif phase is Phase.SUCTION and t - memory.phase_start >= p.suction_dwell:
             held = int(self._attached.Eval(context)[0])
             if held < 0:
                 self._fail(memory, t, "suction on but nothing held (the seal leaked)")
             else:
                 memory.held_body = held
-                self._enter(memory, "LIFT", t, self._move(q, memory.poses["lift"], t, p.lift_time))
-        elif phase in ("LIFT", "TRANSFER"):
+                self._enter(memory, Phase.LIFT, t, self._move(q, memory.poses["lift"], t, p.lift_time))
+        elif phase in (Phase.LIFT, Phase.TRANSFER):
             held = int(self._attached.Eval(context)[0])
             if held != memory.held_body:
-                self._fail(memory, t, f"lost the object during {phase.lower()}")
-            elif motion_done and phase == "LIFT":
-                self._enter(memory, "TRANSFER", t, self._move(q, memory.poses["place"], t))
+                self._fail(memory, t, f"lost the object during {phase.value.lower()}")
+            elif motion_done and phase is Phase.LIFT:
+                self._enter(memory, Phase.TRANSFER, t, self._move(q, memory.poses["place"], t))
             elif motion_done:
                 memory.trajectory, memory.hold_q = None, memory.poses["place"].copy()
-                self._enter(memory, "RELEASE", t)
-        elif phase == "RELEASE" and t - memory.phase_start >= p.release_dwell:
+                self._enter(memory, Phase.RELEASE, t)
+        elif phase is Phase.RELEASE and t - memory.phase_start >= p.release_dwell:
             if p.return_home:
-                self._enter(memory, "RETURN", t, self._move(q, self._home, t))
+                self._enter(memory, Phase.RETURN, t, self._move(q, self._home, t))
             else:
-                self._enter(memory, "DONE", t)
-        elif phase == "RETURN" and motion_done:
+                self._enter(memory, Phase.DONE, t)
+        elif phase is Phase.RETURN and motion_done:
             memory.trajectory, memory.hold_q = None, self._home.copy()
-            self._enter(memory, "DONE", t)
+            self._enter(memory, Phase.DONE, t)
         self._sample(memory, t)
-        state.get_mutable_abstract_state(0).set_value(memory)
+        state.get_mutable_abstract_state(self._memory).set_value(memory)
 
-    def _enter(self, memory: PlannerStatus, phase: str, t: float, trajectory=None) -> None:
+    def _enter(self, memory: PlannerStatus, phase: Phase, t: float, trajectory=None) -> None:
         memory.phase, memory.phase_start = phase, t
-        memory.phase_times[phase] = t
+        memory.phase_times[phase.value] = t
         if trajectory is not None:
             memory.trajectory = trajectory
 
@@ -265,10 +313,10 @@ class PickPlacePlanner(LeafSystem):
         if memory.trajectory is not None:  # stop where the arm is going to be now, then stay
             memory.hold_q = memory.trajectory.value(min(t, memory.trajectory.end_time()))[:, 0]
         memory.trajectory = None
-        self._enter(memory, "FAILED", t)
+        self._enter(memory, Phase.FAILED, t)
 
     def _observe_and_plan(self, context, memory: PlannerStatus, q: np.ndarray, t: float) -> None:
-        self._enter(memory, "OBSERVE", t)
+        self._enter(memory, Phase.OBSERVE, t)
         start = time.perf_counter()
         result = self._grasp.Eval(context)  # renders + segments + selects, once per attempt
         memory.perceive_s = time.perf_counter() - start
@@ -290,7 +338,7 @@ class PickPlacePlanner(LeafSystem):
         if reason is not None:
             self._fail(memory, t, reason)
             return
-        self._enter(memory, "APPROACH", t, trajectory)
+        self._enter(memory, Phase.APPROACH, t, trajectory)
 
     def _plan_poses(self, grasp, q_now: np.ndarray) -> tuple[dict, str | None]:
         p = self._params
@@ -315,7 +363,7 @@ class PickPlacePlanner(LeafSystem):
         if not solve("lift", point + np.array([0.0, 0.0, p.lift_height]), down, q_now, p.transfer_cone_deg):
             return {}, poses["_reason"]
         seeds = (self._home, poses["lift"])
-        if not solve("pregrasp", point + p.approach_offset * normal, approach, q_now, p.approach_cone_deg):
+        if not solve("pregrasp", point + self._approach_offset * normal, approach, q_now, p.approach_cone_deg):
             return {}, poses["_reason"]
         seed = poses["pregrasp"]
         path = []
@@ -323,7 +371,7 @@ class PickPlacePlanner(LeafSystem):
             target = point + offset * normal
             # the last waypoints touch the target: leave the cup out of the clearance check
             if not solve(f"descend_{i}", target, approach, seed, p.approach_cone_deg,
-                         tool_clearance=offset > 0.5 * p.approach_offset):
+                         tool_clearance=offset > 0.5 * self._approach_offset):
                 return {}, poses["_reason"]
             seed = poses[f"descend_{i}"]
             path.append(seed)
@@ -348,10 +396,10 @@ class PickPlacePlanner(LeafSystem):
 
     def descent_offsets(self) -> np.ndarray:
         """(n,) offsets of the descent waypoints along the grasp normal (m; < 0 = past the surface):
-        evenly down to ``slow_zone``, then two slow steps to ``descend_offset`` past the surface."""
+        evenly down to ``slow_zone``, then two slow steps to ``descend_offset_m`` past the surface."""
         p = self._params
-        fast = np.linspace(p.approach_offset, p.slow_zone, int(p.descend_waypoints) - 1)[1:]
-        slow = np.linspace(p.slow_zone, -p.descend_offset, 3)[1:]
+        fast = np.linspace(self._approach_offset, p.slow_zone, int(p.descend_waypoints) - 1)[1:]
+        slow = np.linspace(p.slow_zone, -self._descend_offset, 3)[1:]
         return np.concatenate([fast, slow])
 
     def _descent(self, memory: PlannerStatus, t0: float):
@@ -359,7 +407,7 @@ class PickPlacePlanner(LeafSystem):
         ``slow_zone`` above the grasp point, ``descend_speed`` from there on."""
         p = self._params
         path = np.vstack([memory.poses["pregrasp"][None], memory.poses["descend"]])  # (n+1, 6)
-        offsets = np.concatenate([[p.approach_offset], self.descent_offsets()])
+        offsets = np.concatenate([[self._approach_offset], self.descent_offsets()])
         speeds = np.where(offsets[1:] >= p.slow_zone - 1e-9, p.approach_speed, p.descend_speed)
         times = t0 + np.concatenate([[0.0], np.cumsum(np.abs(np.diff(offsets)) / speeds)])
         zero = np.zeros((6, 1))

@@ -13,10 +13,13 @@ Public API (the dataset renderer and the robot cell both use it)::
         SceneGraph (it may also hold a robot). Initial poses become the bodies' default poses.
         Returns SceneHandles: bodies, body_class {BodyIndex: class id}, label_class
         {render label: class id}, label_object {render label: object index}, model_instance.
-    result = settle(simulator, plant, handles, spec.settle)
-        Advances a Simulator until every scene object is at rest (or settle.max_time).
+    result = settle(simulator, plant, handles, spec.settle, objects=None)
+        Advances a Simulator until every scene object (or those listed) is at rest (or settle.max_time).
     mask = labels_to_classes(label_image, handles)     int16 render labels -> uint8 ZeroWaste ids
     world = build_world(spec, cache=None)               plant + scene graph + VTK renderer + RgbdSensor
+    plant, scene_graph, handles = add_world(builder, spec)   the same into a caller's builder (plant not
+                                                         finalized: the robot cell adds its robot), then
+    sensor = add_scene_camera(builder, scene_graph, spec)    the scene's camera
     physics = build_physics(spec, cache=None)           collision-only plant + scene graph (what the
                                                          dataset renderer settles in; its frames are drawn
                                                          by drake_systems.render_session.FrameRenderer)
@@ -577,24 +580,31 @@ class SettleResult:
     max_angular_speed: float  # (rad/s)
 
 
-def object_speeds(plant, plant_context, handles: SceneHandles) -> tuple[float, float]:
-    """Largest translational (m/s) and angular (rad/s) speed among the scene objects."""
+def object_speeds(plant, plant_context, handles: SceneHandles, objects: list[int] | None = None) -> tuple[float, float]:
+    """Largest translational (m/s) and angular (rad/s) speed among the scene objects (or among the
+    objects with the indices ``objects``)."""
     if not handles.bodies:
         return 0.0, 0.0
     v = plant.GetVelocities(plant_context, handles.model_instance).reshape(-1, 6)  # per free body [w, v]
+    if objects is not None:
+        if not objects:
+            return 0.0, 0.0
+        v = v[list(objects)]
     return float(np.linalg.norm(v[:, 3:], axis=1).max()), float(np.linalg.norm(v[:, :3], axis=1).max())
 
 
-def settle(simulator: Simulator, plant, handles: SceneHandles, config: SettlePreset) -> SettleResult:
-    """Advance ``simulator`` in steps of ``config.check_interval`` until all scene objects are slower
-    than (v_tol, w_tol) or ``config.max_time`` simulated seconds have passed."""
+def settle(simulator: Simulator, plant, handles: SceneHandles, config: SettlePreset,
+           objects: list[int] | None = None) -> SettleResult:
+    """Advance ``simulator`` in steps of ``config.check_interval`` until all scene objects (or the
+    objects with the indices ``objects``) are slower than (v_tol, w_tol) or ``config.max_time``
+    simulated seconds have passed."""
     context = simulator.get_context()
     plant_context = plant.GetMyContextFromRoot(context)
     start = context.get_time()
-    speed, spin = object_speeds(plant, plant_context, handles)
+    speed, spin = object_speeds(plant, plant_context, handles, objects)
     while context.get_time() - start < config.max_time - 1e-9:
         simulator.AdvanceTo(min(context.get_time() + config.check_interval, start + config.max_time))
-        speed, spin = object_speeds(plant, plant_context, handles)
+        speed, spin = object_speeds(plant, plant_context, handles, objects)
         if speed < config.v_tol and spin < config.w_tol:
             break
     return SettleResult(context.get_time() - start, bool(speed < config.v_tol and spin < config.w_tol), speed, spin)
@@ -651,13 +661,27 @@ def build_physics(spec: SceneSpec, cache: MeshCache | None = None) -> PhysicsWor
     return PhysicsWorld(builder.Build(), plant, scene_graph, handles, spec)
 
 
-def build_world(spec: SceneSpec, cache: MeshCache | None = None) -> World:
-    """A diagram with only the waste world: SAP plant + scene graph + VTK renderer + RgbdSensor."""
-    builder = DiagramBuilder()
+def add_world(builder, spec: SceneSpec, cache: MeshCache | None = None) -> tuple[object, object, SceneHandles]:
+    """Add the waste world of ``spec`` to ``builder``: a SAP plant + scene graph with the scene's VTK
+    renderer (lights, shadows) and the surface and objects. The plant is not finalized yet, so a
+    caller can add more to it (the robot cell adds the UR5, its cup and the bins); then call
+    ``add_scene_camera`` for the scene's RgbdSensor. Returns (plant, scene_graph, handles)."""
     plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
     add_vtk_renderer(scene_graph, spec.lights, clear_color=CLEAR_COLOR, shadows=spec.shadows)
     handles = add_scene(plant, scene_graph, spec, cache)
+    return plant, scene_graph, handles
+
+
+def add_scene_camera(builder, scene_graph, spec: SceneSpec, name: str = "camera"):
+    """The scene's RgbdSensor (``spec.camera`` intrinsics and pose, ``spec.near``/``far`` clipping)."""
+    return add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far, name=name)
+
+
+def build_world(spec: SceneSpec, cache: MeshCache | None = None) -> World:
+    """A diagram with only the waste world: SAP plant + scene graph + VTK renderer + RgbdSensor."""
+    builder = DiagramBuilder()
+    plant, scene_graph, handles = add_world(builder, spec, cache)
     plant.Finalize()
-    sensor = add_rgbd_sensor(builder, scene_graph, spec.camera, near=spec.near, far=spec.far)
+    sensor = add_scene_camera(builder, scene_graph, spec)
     diagram = builder.Build()
     return World(diagram, plant, scene_graph, handles, spec, sensor)

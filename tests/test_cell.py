@@ -29,12 +29,17 @@ def test_config_preset_round_trips_and_rejects_unknown_keys(tmp_path):
         SortingCellConfig.from_yaml(tmp_path / "bad.yaml")
     with pytest.raises(ValueError, match="unknown cell preset"):
         SortingCellConfig.preset("nowhere")
+    # a number with two owners before: a config of that time names its one owner now
+    (tmp_path / "old.yaml").write_text("planner:\n  approach_offset: 0.1\n")
+    with pytest.raises(ValueError, match="GraspParams.approach_offset_m"):
+        SortingCellConfig.from_yaml(tmp_path / "old.yaml")
 
 
 def test_diagram_builds_with_the_oracle_and_exposes_handles(oracle_cell):
     cell = oracle_cell
-    assert set(cell.systems) >= {"segmenter", "grasp_selector", "suction", "planner", "camera"}
-    assert cell.plant.is_finalized() and cell.diagram is not None
+    assert set(cell.systems) == {"segmenter", "grasp_selector", "suction", "planner"}
+    assert cell.plant.is_finalized() and cell.diagram is not None and cell.camera is cell.station.camera
+    assert cell.steps.planner is cell.systems["planner"]
     context = cell.diagram.CreateDefaultContext()
     selector = cell.systems["grasp_selector"]
     result = selector.GetOutputPort("grasp").Eval(selector.GetMyContextFromRoot(context))
@@ -53,7 +58,7 @@ def test_diagram_builds_with_a_tiny_checkpoint(tmp_path):
     assert checkpoint.is_file()
     cell = build_sorting_cell(SortingCellConfig.preset("lab"), segmenter=checkpoint)
     segmenter = cell.systems["segmenter"]
-    assert not segmenter.is_oracle
+    assert not segmenter.is_oracle and not segmenter.HasInputPort("label_image")  # never the ground truth
     context = cell.diagram.CreateDefaultContext()
     labels = segmenter.GetOutputPort("labels").Eval(segmenter.GetMyContextFromRoot(context))
     logits = segmenter.GetOutputPort("logits").Eval(segmenter.GetMyContextFromRoot(context))
@@ -93,7 +98,7 @@ def test_sim_trial_cli_writes_record_montage_and_replay(tmp_path):
 
     from typer.testing import CliRunner
 
-    from wastegan.cli import app
+    from wastegan_cli import app
 
     out = tmp_path / "trial"
     result = CliRunner().invoke(app, ["sim", "trial", "--segmenter", "oracle", "--seed", str(EASY_SEED),
@@ -107,16 +112,16 @@ def test_sim_trial_cli_writes_record_montage_and_replay(tmp_path):
 
 
 def test_descent_slows_down_before_contact_and_settle_tolerances_apply():
-    """The descent runs fast down to slow_zone above the grasp point, then slowly past the surface;
-    the cell's rest tolerances replace the dataset preset's looser ones."""
+    """The descent runs fast down to slow_zone above the grasp point, then slowly past the surface
+    (the offsets are the grasp parameters'); the cell's rest tolerances replace the dataset preset's."""
     from drake_systems.planner import PickPlacePlanner, PlannerParams
 
-    params = PlannerParams()
-    offsets = PickPlacePlanner(None, np.zeros(3), params).descent_offsets()
+    params, grasp = PlannerParams(), GraspParams(descend_offset_m=0.02)
+    offsets = PickPlacePlanner(None, np.zeros(3), params, grasp).descent_offsets()
     assert len(offsets) == params.descend_waypoints and np.all(np.diff(offsets) < 0)
-    assert params.slow_zone in offsets and offsets[-1] == pytest.approx(-params.descend_offset)
+    assert params.slow_zone in offsets and offsets[-1] == pytest.approx(-grasp.descend_offset_m)
     with pytest.raises(ValueError, match="slow_zone"):
-        PlannerParams(slow_zone=0.5)
+        PickPlacePlanner(None, np.zeros(3), PlannerParams(slow_zone=0.5))
     cfg = SortingCellConfig.preset("lab")
     spec = SortingCell(cfg, "oracle", "oracle", GraspParams()).sample_spec(0, 1)
     assert spec.settle.v_tol == cfg.settle_v_tol and spec.settle.w_tol == cfg.settle_w_tol

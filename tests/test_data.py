@@ -10,7 +10,6 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from wastegan.cli import app
 from wastegan.data import (
     DatasetError,
     SegmentationDataset,
@@ -22,6 +21,7 @@ from wastegan.data import (
     resize_pair,
 )
 from wastegan.data.layout import write_frame
+from wastegan_cli import app
 
 runner = CliRunner()
 
@@ -154,7 +154,7 @@ def test_atomic_writes_get_ordinary_permissions(tmp_path):
 def test_cli_reports_input_errors_and_divergence_without_traceback():
     import typer
 
-    from wastegan.cli.common import user_errors
+    from wastegan_cli.common import user_errors
 
     @user_errors
     def diverges():

@@ -7,8 +7,8 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from wastegan.cli import app
-from wastegan.cli.demo import DEMO_SEGMENTERS, demo_segmenters
+from wastegan_cli import app
+from wastegan_cli.demo import DEMO_SEGMENTERS, demo_segmenters
 
 
 def test_missing_demo_segmenter_is_a_clear_error(tmp_path):

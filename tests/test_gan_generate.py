@@ -8,12 +8,12 @@ import torch
 from conftest import make_toy_dataset
 from typer.testing import CliRunner
 
-from wastegan.cli.main import app
 from wastegan.data.check import check_dataset
 from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
 from wastegan.gan.config import load_preset
 from wastegan.gan.generate import generate_dataset, load_generator
 from wastegan.gan.train import GanTrainer
+from wastegan_cli.main import app
 
 torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
 

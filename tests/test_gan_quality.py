@@ -9,12 +9,12 @@ import torch
 from conftest import make_toy_dataset
 from typer.testing import CliRunner
 
-from wastegan.cli.main import app
 from wastegan.gan.config import load_preset
 from wastegan.gan.quality import kernel_inception_distance, mmd2_unbiased, normalize_features, polynomial_kernel
 from wastegan.gan.train import GanTrainer
 from wastegan.seg.train import load_preset as load_seg_preset
 from wastegan.seg.train import train_segmenter
+from wastegan_cli.main import app
 
 torch.set_num_threads(1)
 

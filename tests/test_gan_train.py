@@ -10,10 +10,10 @@ import torch
 from conftest import make_toy_dataset
 from typer.testing import CliRunner
 
-from wastegan.cli.main import app
 from wastegan.data.layout import write_frame
 from wastegan.gan.config import load_preset
 from wastegan.gan.train import GanTrainer, TrainingDiverged, load_checkpoint
+from wastegan_cli.main import app
 
 torch.set_num_threads(1)  # the tests share 2 cores with others; one thread avoids OpenMP spin contention
 

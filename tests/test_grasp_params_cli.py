@@ -11,9 +11,9 @@ from typer.testing import CliRunner
 
 from wastegan.atomic import write_json, write_png
 from wastegan.camera import PinholeCamera
-from wastegan.cli.main import app
 from wastegan.data.layout import depth_to_png16, write_frame, write_meta
 from wastegan.grasp import GraspParams
+from wastegan_cli.main import app
 
 runner = CliRunner()
 

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 from drake_systems.dataset import frame_seed, render_dataset, render_frame
 from drake_systems.mesh_cache import MeshCache
 from drake_systems.scene import sample_scene
-from wastegan.cli.main import app
 from wastegan.data.layout import read_depth, read_image, read_mask
+from wastegan_cli.main import app
 
 W, H = 160, 120
 

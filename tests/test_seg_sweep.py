@@ -6,10 +6,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from wastegan.cli.main import app
 from wastegan.seg.sweep import aggregate, plan_cells
 from wastegan.seg.toy import write_toy_dataset
 from wastegan.seg.train import load_preset
+from wastegan_cli.main import app
 
 torch.set_num_threads(1)
 

@@ -157,3 +157,35 @@ def test_resume_after_killed_batch_process(tmp_path):
     assert proc.returncode == 0
     rows = read_rows(out)
     assert len(rows) == 12 and len({row_key(r) for r in rows}) == 12
+
+
+def test_errored_trials_are_retried_on_resume_and_a_batch_that_ran_nothing_raises(tmp_path):
+    from drake_systems.trials.results import BatchFailed
+
+    protocol = build_protocol(2, 0)
+    with LocalExecutor(workers=1) as executor:
+        for out in (tmp_path / "retry", tmp_path / "keep"):
+            with pytest.raises(BatchFailed, match=r"no trial .* ran to its end \(2 errored, 0 timed out\)") as info:
+                run_batch({"a": StandInRunner(crash_runs=("c000", "c001"))}, protocol, out, executor, progress=False)
+            assert "1 x error (RuntimeError): RuntimeError: stand-in crash on c001" in str(info.value)
+            assert [r["status"] for r in info.value.rows] == ["error", "error"]
+        # the cause went away (StandInRunner's description does not name the crashing runs): resume
+        rows = run_batch({"a": StandInRunner()}, protocol, tmp_path / "retry", executor, progress=False)
+        assert [r["status"] for r in rows] == ["ok", "ok"]
+        assert len(read_rows(tmp_path / "retry")) == 4  # the errors stay in the log, superseded by the retries
+        with pytest.raises(BatchFailed):
+            run_batch({"a": StandInRunner()}, protocol, tmp_path / "keep", executor, progress=False,
+                      retry_errors=False)
+        assert len(read_rows(tmp_path / "keep")) == 2  # errored trials counted as done: nothing ran
+
+
+def test_a_script_without_the_main_guard_fails_loudly_and_says_why(tmp_path):
+    """README's old trials example: under 'spawn' every worker re-runs the unguarded script and dies."""
+    script = tmp_path / "unguarded.py"
+    body = BATCH_SCRIPT.format(tests=str(TESTS_DIR), out=str(tmp_path / "batch"))
+    script.write_text(body.replace('if __name__ == "__main__":\n    ', "if True:\n    ")
+                      .replace("build_protocol(10, 2)", "build_protocol(2, 0)"))
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "BatchFailed" in proc.stderr and "ran to its end" in proc.stderr
+    assert 'if __name__ == "__main__":' in proc.stderr and "spawn" in proc.stderr

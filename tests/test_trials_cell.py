@@ -37,11 +37,28 @@ def test_real_oracle_trials_replay_the_same_scene_for_every_segmenter(tmp_path):
     assert (tmp_path / "summary.md").is_file() and summary["files"]["montages"]
 
 
-def test_explicit_grasp_params_drive_the_planner_offsets():
+def test_runner_gives_its_grasp_params_to_the_trial_and_leaves_the_shared_cell_alone():
+    """A cached cell serves every runner with its cache key: the runner's GraspParams (which hold the
+    planner's offsets) go to run_trial for that trial only; config and default stay as they were."""
+    from drake_systems.cell import TrialRecord
+    from drake_systems.cell_config import SortingCellConfig
+
+    class Cell:
+        config = SortingCellConfig()
+        grasp_params = config.default_grasp_params()
+
+        def run_trial(self, **kwargs):
+            self.kwargs = kwargs
+            return TrialRecord(seed=0, contaminant_class=1, paper_only=False, scene=[], target_class=1, grasp=None,
+                               picked=False, predicted_class=None, grasp_object=None, grasp_object_class=None,
+                               recognized=False, grasp_success=False, held_object=None, failure_reason="x",
+                               final_phase="FAILED", timings={})
+
+    cell, before = Cell(), SortingCellConfig().to_dict()
     params = GraspParams(approach_offset_m=0.12, descend_offset_m=0.02)
-    runner = CellTrialRunner("oracle", grasp_params=params.to_dict())
-    planner = runner._config(runner._params()).planner
-    assert (planner.approach_offset, planner.descend_offset) == (0.12, 0.02)
-    default = CellTrialRunner("oracle")
-    assert default._params() is None
-    assert default._config(None).planner == type(planner)()  # the cell's own defaults untouched
+    run = build_protocol(1, 0)[0]
+    row = CellTrialRunner("oracle", grasp_params=params.to_dict()).run(cell, run, None)
+    assert cell.kwargs["grasp_params"] == params and row["grasp_params"]["approach_offset_m"] == 0.12
+    row = CellTrialRunner("oracle").run(cell, run, None)
+    assert cell.kwargs["grasp_params"] == cell.grasp_params == SortingCellConfig().default_grasp_params()
+    assert cell.config.to_dict() == before and row["grasp_params"]["cup_radius_m"] == cell.config.suction.radius

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from typer.testing import CliRunner
 
-from wastegan.cli.main import app
-from wastegan.cli.sim_batch import parse_segmenters
+from wastegan_cli.main import app
+from wastegan_cli.sim_batch import parse_segmenters
 
 cli = CliRunner()
 
@@ -39,3 +39,14 @@ def test_bad_arguments_exit_2_with_a_clear_error(tmp_path, args, message):
     assert result.exit_code == 2, result.output
     assert "error:" in result.output and message in result.output
     assert not (tmp_path / "out" / "results.jsonl").exists()
+
+
+def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path):
+    bad = tmp_path / "cell.yaml"
+    bad.write_text("suction:\n  vacuum: 3\n")  # read inside the worker: every trial errors
+    args = ["sim", "trials", "--segmenter", "oracle", "--out", str(tmp_path / "out"), "--runs", "1",
+            "--paper-only-runs", "0", "--cell-config", str(bad), "--no-thumbnails"]
+    result = cli.invoke(app, args)
+    assert result.exit_code == 1, result.output
+    assert "no trial of the batch" in result.output and "unknown key(s) vacuum" in result.output
+    assert "retries the errored trials" in result.output

@@ -4,12 +4,14 @@ Output folder:
   batch.json      the manifest: protocol (counts, seed), each segmenter's runner description,
                   executor settings. A resumed batch must agree with it (same seed, same runner for a
                   segmenter name); counts may grow because the protocol is prefix-stable.
-  results.jsonl   one row per finished trial (see results.py)
+  results.jsonl   one row per finished trial (see results.py); errored trials are run again on resume
+                  (``retry_errors``), timed-out ones are kept
   trials/         per-trial thumbnails written by the workers (SEGMENTER/RUN_ID.png)
   summary.json, summary.md, bars.png, montage_SEGMENTER.png   (report.py)
 
 Tasks are interleaved run by run (run 0 for every segmenter, then run 1, ...), so a batch stopped
-early still holds paired results for every segmenter.
+early still holds paired results for every segmenter. A batch in which no trial ran to its end (all
+errored or timed out) raises ``BatchFailed`` saying why, after recording the rows.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from typing import Any
 from tqdm import tqdm
 
 from drake_systems.trials.protocol import RunSpec
-from drake_systems.trials.results import ResultsLog, row_key
+from drake_systems.trials.results import STATUS_ERROR, STATUS_OK, BatchFailed, ResultsLog, failure_summary, row_key
 from drake_systems.trials.runner import TrialRunner, TrialTask
 from wastegan.atomic import write_json
 
@@ -83,10 +85,13 @@ def run_batch(
     seed: int = 0,
     thumbnails: bool = True,
     progress: bool = True,
+    retry_errors: bool = True,
 ) -> list[dict[str, Any]]:
-    """Run the trials not yet in ``out/results.jsonl``; return all rows for these segmenters and runs.
+    """Run the trials not yet in ``out/results.jsonl`` (with ``retry_errors``, also those recorded
+    as errors); return all rows for these segmenters and runs.
 
     ``executor`` is a LocalExecutor or RayExecutor (anything with ``map(tasks)`` and ``describe()``).
+    Raises ``BatchFailed`` (rows recorded) when none of the rows is a trial that ran to its end.
     """
     if not segmenters:
         raise ValueError("no segmenters given")
@@ -102,7 +107,7 @@ def run_batch(
     write_json(out / MANIFEST, _check_manifest(out, manifest))
 
     log = ResultsLog(out / RESULTS)
-    done = {row_key(row) for row in log.load()}
+    done = {row_key(row) for row in log.load() if not (retry_errors and row.get("status") == STATUS_ERROR)}
     thumbnail_dir = str(out / THUMBNAILS) if thumbnails else None
     tasks = [
         TrialTask(name, run, runner, thumbnail_dir)
@@ -118,4 +123,11 @@ def run_batch(
             bar.set_postfix_str(f"{row['segmenter']} {row['run_id']} {row['status']}", refresh=False)
 
     wanted = {(name, run.run_id) for run in protocol for name in segmenters}
-    return [row for row in log.load() if row_key(row) in wanted]
+    rows = [row for row in log.load() if row_key(row) in wanted]
+    if rows and not any(row.get("status") == STATUS_OK for row in rows):
+        errors = sum(row.get("status") == STATUS_ERROR for row in rows)
+        raise BatchFailed(
+            f"no trial of the batch in {out} ran to its end ({errors} errored, {len(rows) - errors} timed out), "
+            f"so nothing was measured:\n{failure_summary(rows)}\nThe rows are in {out / RESULTS}; running the "
+            "batch again retries the errored trials.", rows)
+    return rows

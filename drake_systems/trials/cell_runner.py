@@ -2,19 +2,16 @@
 
 Picklable (plain strings and a dict), so a worker process or Ray actor receives it and builds its own
 cell. The cell is cached per worker by (segmenter, cell config): it loads the segmenter and the IK
-model once, and builds a fresh diagram per trial anyway, so the grasp parameters are set per trial
-and tuning trials with different parameters reuse the same cell.
-
-Explicit grasp params also drive the planner: ``GraspParams.approach_offset_m`` and
-``descend_offset_m`` replace the cell config's ``planner.approach_offset`` / ``descend_offset``
-(the cell's planner reads its offsets from the config), so tuning them has an effect. Without
-grasp params the cell's own defaults apply unchanged.
+model once, and builds a fresh diagram per trial anyway, so the grasp parameters are passed to each
+trial (``run_trial(..., grasp_params=...)``; the shared cell is never changed) and tuning trials with
+different parameters reuse the same cell. The grasp parameters include the planner's approach and
+descend offsets (``GraspParams.approach_offset_m`` / ``descend_offset_m``, their only owner), so
+tuning them has an effect. Without grasp params the cell's default applies
+(``SortingCellConfig.default_grasp_params``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,16 +22,9 @@ import numpy as np
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import write_png
 from wastegan.classes import colorize_mask
+from wastegan.hashing import file_sha256
 
 THUMBNAIL_HEIGHT = 160  # px; camera view | mask, side by side
-
-
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -70,38 +60,27 @@ class CellTrialRunner:
             data["classes"] = tuple(data["classes"])
         return GraspParams(**data)
 
-    def _config(self, params):
-        """The cell config; explicit grasp params also set the planner's approach/descend offsets."""
-        from drake_systems.cell import SortingCellConfig
+    def config(self):
+        """The cell config (the one part of the cache key besides the segmenter)."""
+        from drake_systems.cell_config import SortingCellConfig
 
-        config = SortingCellConfig.from_yaml(self.cell_config) if self.cell_config else SortingCellConfig()
-        if params is not None:
-            planner = dataclasses.replace(
-                config.planner, approach_offset=params.approach_offset_m, descend_offset=params.descend_offset_m
-            )
-            config = dataclasses.replace(config, planner=planner)
-        return config
+        return SortingCellConfig.from_yaml(self.cell_config) if self.cell_config else SortingCellConfig()
 
     def build(self):
         from drake_systems.cell import build_sorting_cell
 
-        params = self._params()
-        return build_sorting_cell(self._config(params), segmenter=self.segmenter, grasp_params=params, meshcat=None)
+        return build_sorting_cell(self.config(), segmenter=self.segmenter, meshcat=None)
 
     def run(self, cell, run: RunSpec, thumbnail: Path | None) -> dict[str, Any]:
-        from wastegan.grasp import GraspParams
-
-        # The cell is shared by every runner with this cache key, and builds its diagram per trial
-        # from ``cell.config`` and ``cell.grasp_params``: set both for this runner.
-        params = self._params()
-        cell.config = self._config(params)
-        # None = the cell's default, sized to its own suction cup (as build_sorting_cell does)
-        cell.grasp_params = params or GraspParams(cup_radius_m=cell.config.suction.radius)
+        # The cell is shared by every runner with this cache key: this runner's grasp params go to
+        # this trial only (None: the cell's default, sized to its cup).
+        params = self._params() or cell.grasp_params
         result = cell.run_trial(
             seed=run.scene_seed,
             contaminant_class=run.contaminant_class,
             paper_only=run.paper_only,
             keep_images=thumbnail is not None,
+            grasp_params=params,
         )
         record, artifacts = result if thumbnail is not None else (result, None)
         data = record.to_dict()
@@ -116,7 +95,7 @@ class CellTrialRunner:
             "scene": data["scene"],
             "grasp": data["grasp"],
             "timings": data["timings"],
-            "grasp_params": cell.grasp_params.to_dict(),
+            "grasp_params": params.to_dict(),
             "record": {k: v for k, v in data.items() if k not in ("scene", "grasp", "timings")},
         }
 
@@ -125,6 +104,8 @@ def write_thumbnail(path: Path, artifacts, grasp: dict | None) -> None:
     """Camera view and predicted mask (ground truth for the oracle) side by side; the grasp pixel as a
     white ring on both, like the paper's grasp figures."""
     import cv2
+
+    from wastegan.grasp.overlay import draw_grasp_marker
 
     rgb = np.ascontiguousarray(artifacts.rgb[..., :3])
     labels = artifacts.predicted if artifacts.predicted is not None else artifacts.gt_classes
@@ -136,8 +117,6 @@ def write_thumbnail(path: Path, artifacts, grasp: dict | None) -> None:
         panel = cv2.resize(panel, size, interpolation=cv2.INTER_NEAREST)
         if grasp is not None:
             u, v = grasp["pixel"]
-            centre = (round(u * scale), round(v * scale))
-            cv2.circle(panel, centre, 7, (255, 255, 255), 2)
-            cv2.circle(panel, centre, 2, (0, 0, 0), -1)
+            draw_grasp_marker(panel, (u * scale, v * scale), grasp.get("radius_px", 0.0) * scale, dot=(0, 0, 0))
         out.append(panel)
     write_png(path, np.concatenate(out, axis=1))

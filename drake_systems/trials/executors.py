@@ -51,6 +51,12 @@ def _timeout_row(task: TrialTask, budget_s: float | None, started: float) -> dic
     return row
 
 
+# Said when a local worker dies before it finished any trial: the usual cause under "spawn".
+SPAWN_HINT = ("; it had not finished any trial: a worker that dies at once is often a script that starts the batch "
+              "without an `if __name__ == \"__main__\":` guard (workers start with 'spawn', which re-imports the main "
+              "script)")
+
+
 def _lost_worker_row(task: TrialTask, why: str) -> dict[str, Any]:
     return make_row(task.segmenter, task.run, STATUS_ERROR, failure_reason="error (worker died)", error=why)
 
@@ -93,6 +99,7 @@ class _LocalWorker:
         self.process.start()
         child.close()
         self.cached_keys: list[str] = []
+        self.finished_tasks = 0
         self.task: TrialTask | None = None
         self.deadline = float("inf")
         self.started = 0.0
@@ -102,6 +109,11 @@ class _LocalWorker:
         self.started = time.monotonic()
         self.deadline = _deadline(task.runner.cache_key(), self.cached_keys, time_budget_s, build_budget_s)
         self.conn.send_bytes(pickle.dumps(task))
+
+    def death(self) -> str:
+        """Why the worker's trial is lost, once its process has exited."""
+        why = f"worker process exited with code {self.process.exitcode} during the trial"
+        return why + (SPAWN_HINT if self.finished_tasks == 0 else "")
 
     def kill(self) -> None:
         if self.process.is_alive():
@@ -190,14 +202,12 @@ class LocalExecutor:
                 try:
                     row, worker.cached_keys = worker.conn.recv()
                     row = _complete_row(task, row)
+                    worker.finished_tasks += 1
                 except (EOFError, OSError):
                     worker.process.join(timeout=5)  # a closed pipe: the worker died
-                    why = f"worker process exited with code {worker.process.exitcode} during the trial"
-                    row, replace = _lost_worker_row(task, why), True
+                    row, replace = _lost_worker_row(task, worker.death()), True
             elif not worker.process.is_alive():
-                why = f"worker process exited with code {worker.process.exitcode} during the trial"
-                row = _lost_worker_row(task, why)
-                replace = True
+                row, replace = _lost_worker_row(task, worker.death()), True
             elif now >= worker.deadline:
                 row, replace = _timeout_row(task, self.time_budget_s, worker.started), True
             else:

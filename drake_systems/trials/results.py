@@ -3,8 +3,10 @@
 One JSON object per line, one line per finished trial. The batch process is the only writer: every
 finished trial is appended, flushed and fsync'ed before the next one is recorded, so a kill loses at
 most the line being written. On resume the file is read back, a truncated last line (the kill's
-leftover) is cut off, duplicates keep their first occurrence, and the (segmenter, run id) pairs
-already present are skipped: nothing is lost or counted twice.
+leftover) is cut off, and the (segmenter, run id) pairs already present are skipped, except errored
+ones, which are run again (``run_batch(..., retry_errors=True)``, the default): a retry appends its
+row, and per pair the first row that is not an error is the result (else the latest error). Other
+duplicates keep their first occurrence: nothing is lost or counted twice.
 """
 
 from __future__ import annotations
@@ -130,13 +132,35 @@ class ResultsLog:
 
 
 def _first_per_key(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
-    seen: set[tuple[str, str]] = set()
-    unique = []
+    """One row per (segmenter, run id), in order of first appearance: the first row that is not an
+    error (a retried error is superseded silently), else the latest error."""
+    kept: dict[tuple[str, str], dict[str, Any]] = {}
     for row in rows:
         key = row_key(row)
-        if key in seen:
+        old = kept.get(key)
+        if old is None or old.get("status") == STATUS_ERROR:
+            kept[key] = row  # first row, or a retry of an errored trial (dict order stays the first's)
+        elif row.get("status") != STATUS_ERROR or old.get("status") != STATUS_ERROR:
             warnings.warn(f"{path}: duplicate result for {key}; keeping the first", stacklevel=3)
+    return list(kept.values())
+
+
+class BatchFailed(RuntimeError):
+    """No trial of a batch ran to its end: every one errored or timed out (``rows`` holds them)."""
+
+    def __init__(self, message: str, rows: list[dict[str, Any]]):
+        super().__init__(message)
+        self.rows = rows
+
+
+def failure_summary(rows: list[dict[str, Any]], limit: int = 3) -> str:
+    """The most common reasons rows failed, one line each: ``N x failure_reason: last error line``."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        if row.get("status") == STATUS_OK:
             continue
-        seen.add(key)
-        unique.append(row)
-    return unique
+        lines = [line for line in str(row.get("error") or "").strip().splitlines() if line.strip()]
+        reason = f"{row.get('failure_reason') or row.get('status')}: {lines[-1].strip() if lines else 'no detail'}"
+        counts[reason] = counts.get(reason, 0) + 1
+    common = sorted(counts.items(), key=lambda item: -item[1])
+    return "\n".join(f"  {n} x {reason}" for reason, n in common[:limit])

@@ -10,7 +10,6 @@ interrupted run resumes where it stopped, and the batch size does not change wha
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from pathlib import Path
@@ -25,20 +24,13 @@ from wastegan.gan.config import GanConfig, config_from_dict
 from wastegan.gan.generator import Generator, build_generator
 from wastegan.gan.sampling import render_samples
 from wastegan.gan.train import load_checkpoint
+from wastegan.hashing import file_sha256
 
 SOURCE = "wastegan-gan"
 
 
 def sample_name(index: int) -> str:
     return f"gan_{index:06d}"
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def load_generator(checkpoint: str | os.PathLike, ema: bool = True) -> tuple[Generator, GanConfig, dict]:

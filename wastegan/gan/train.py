@@ -54,6 +54,7 @@ from wastegan.gan.losses import (
 from wastegan.gan.monitor import TrainingMonitor
 from wastegan.gan.real_data import RealBatches
 from wastegan.gan.sampling import render_samples
+from wastegan.torch_files import load_torch_file
 
 CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -112,10 +113,7 @@ def load_checkpoint(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - any unpickling failure means "not our checkpoint"
-        raise ValueError(f"{path}: not a readable WasteGAN checkpoint ({err})") from None
+    ckpt = load_torch_file(path, "WasteGAN checkpoint")
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a WasteGAN GAN checkpoint (expected format {CHECKPOINT_FORMAT!r})")
     return ckpt

@@ -13,6 +13,16 @@ MASK_ALPHA = 0.5
 BACKGROUND_ALPHA = 0.15  # the belt/paper keeps most of its look, contaminants stand out
 
 
+def draw_grasp_marker(image: np.ndarray, pixel, radius_px: float, dot=(255, 255, 255)) -> int:
+    """Draw a chosen grasp in place, as every picture of the project shows it: a white ring of the
+    cup's radius (at least 4 px) around a small dot of colour ``dot``. Returns the ring's radius."""
+    centre = (int(round(pixel[0])), int(round(pixel[1])))
+    radius = max(int(round(radius_px)), 4)
+    cv2.circle(image, centre, radius, (255, 255, 255), 2, cv2.LINE_AA)
+    cv2.circle(image, centre, 2, tuple(int(c) for c in dot), -1, cv2.LINE_AA)
+    return radius
+
+
 def draw_overlay(image: np.ndarray, labels: np.ndarray, result: GraspResult) -> np.ndarray:
     """(H, W, 3) uint8 RGB picture; raises ValueError if image and labels differ in size."""
     image = np.asarray(image)
@@ -36,9 +46,7 @@ def draw_overlay(image: np.ndarray, labels: np.ndarray, result: GraspResult) -> 
 
     # Chosen grasps: a white circle of the cup's size around a white dot, with the rank and score.
     for rank, grasp in enumerate(result.grasps, start=1):
-        radius = max(int(round(grasp.radius_px)), 4)
-        cv2.circle(out, grasp.pixel, radius, (255, 255, 255), 2, cv2.LINE_AA)
-        cv2.circle(out, grasp.pixel, 2, (255, 255, 255), -1, cv2.LINE_AA)
+        radius = draw_grasp_marker(out, grasp.pixel, grasp.radius_px)
         text = f"{rank}: {grasp.score:.2f}"
         org = (grasp.pixel[0] + radius + 3, grasp.pixel[1] + 4)
         cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)

@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.classes import IGNORE_INDEX
+from wastegan.torch_files import load_torch_file
 
 CHECKPOINT_FORMAT = "wastegan-segmenter"
 CHECKPOINT_VERSION = 2
@@ -100,10 +101,7 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"segmenter checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - truncated zip, pickle garbage, wrong file type...
-        raise CheckpointError(f"{path}: not a readable checkpoint file (corrupt or truncated?): {err}") from None
+    ckpt = load_torch_file(path, "checkpoint file (corrupt or truncated?)", CheckpointError)
     if isinstance(ckpt, dict) and ckpt.get("format") == TRAIN_STATE_FORMAT:
         raise CheckpointError(f"{path}: this is a training state for --resume; load best.pt from the run folder")
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:

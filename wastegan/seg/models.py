@@ -17,6 +17,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from wastegan.torch_files import load_torch_file
+
 log = logging.getLogger(__name__)
 
 ARCHS = ("Unet", "DeepLabV3Plus")
@@ -100,10 +102,7 @@ def load_encoder_weights(model: nn.Module, path: str | os.PathLike) -> dict[str,
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"encoder weights file not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # noqa: BLE001 - any unpickling failure means the file is unusable
-        raise ValueError(f"{path}: not a readable PyTorch weights file ({err})") from None
+    state = load_torch_file(path, "PyTorch weights file")
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):
             state = state[key]

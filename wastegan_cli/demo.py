@@ -13,8 +13,8 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import user_errors, wrote
 from wastegan.paths import MODELS_DIR
+from wastegan_cli.common import fail, user_errors, wrote
 
 # name -> checkpoint file in models/segmenters/ (its card is the .md beside it)
 DEMO_SEGMENTERS = {
@@ -58,6 +58,7 @@ def demo(
         raise ValueError(f"--protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
     from drake_systems.trials import CellTrialRunner, LocalExecutor, build_protocol, run_batch, write_report
     from drake_systems.trials.batch import changed_segmenters
+    from drake_systems.trials.results import BatchFailed
 
     default_runs, default_paper_only = PROTOCOLS[protocol]
     runs = default_runs if runs is None else runs
@@ -73,14 +74,17 @@ def demo(
         kept = out.with_name(f"{out.name}.previous-{time.strftime('%Y%m%d-%H%M%S')}")
         out.rename(kept)
         print(f"{out} holds results of other {', '.join(stale)} weights; moved it to {kept}")
-    with LocalExecutor(workers=workers, time_budget_s=300) as executor:
-        rows = run_batch(runners, plan, out, executor, seed=seed)
+    try:
+        with LocalExecutor(workers=workers, time_budget_s=300) as executor:
+            rows = run_batch(runners, plan, out, executor, seed=seed)
+    except BatchFailed as err:
+        fail(str(err), code=1)
     write_report(rows, out)
     print((out / "summary.md").read_text())
     wrote("summary (JSON)", out / "summary.json")
     wrote("bar plot with 95% intervals", out / "bars.png")
     if replay:
-        from wastegan.cli.sim_trial import run_and_save_trial
+        from wastegan_cli.sim_trial import run_and_save_trial
 
         first = next(run for run in plan if not run.paper_only)
         run_and_save_trial(segmenters["wastegan_aug"], first.scene_seed, first.contaminant_class, False,

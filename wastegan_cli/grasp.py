@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from wastegan.cli.common import user_errors
+from wastegan_cli.common import user_errors
 
 app = typer.Typer(no_args_is_help=True)
 

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import user_errors, wrote
-from wastegan.cli.sim import app
+from wastegan_cli.common import fail, user_errors, wrote
 
 
 def parse_segmenters(specs: list[str]) -> dict[str, str]:
@@ -46,7 +45,6 @@ def _existing(path: Path | None, what: str) -> str | None:
     return str(path.resolve())
 
 
-@app.command("trials")
 @user_errors
 def trials(
     segmenter: list[str] = typer.Option(..., "--segmenter", help="NAME=CKPT or NAME=oracle; repeat to compare."),
@@ -63,13 +61,18 @@ def trials(
     time_budget: float = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout)."),
     incomplete: str = typer.Option("exclude", help="Errored/timed-out trials in the rates: 'exclude' or 'fail'."),
     thumbnails: bool = typer.Option(True, help="Write a per-trial thumbnail (camera, mask, grasp) for montages."),
+    retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again "
+                                                 "(timed-out trials are kept)."),
 ) -> None:
-    """Run the paper's protocol for each segmenter on the same scenes; write A_C/A_G/FPR with intervals."""
+    """Run the paper's protocol for each segmenter on the same scenes; write A_C/A_G/FPR with intervals.
+
+    Exits 1, saying why, when no trial ran to its end (every one errored or timed out)."""
     from drake_systems.trials.batch import run_batch
     from drake_systems.trials.cell_runner import CellTrialRunner
     from drake_systems.trials.executors import make_executor
     from drake_systems.trials.protocol import build_protocol
     from drake_systems.trials.report import summary_markdown, write_report
+    from drake_systems.trials.results import BatchFailed
     from wastegan.grasp.params import GraspParams
 
     _check_executor(executor, address)
@@ -85,8 +88,11 @@ def trials(
         for name, target in specs.items()
     }
     protocol = build_protocol(runs, paper_only_runs, seed)
-    with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
-        rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails)
+    try:
+        with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
+            rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails, retry_errors=retry_errors)
+    except BatchFailed as err:
+        fail(str(err), code=1)
     summary = write_report(rows, out, incomplete)
     print(summary_markdown(summary).split("\n## ")[0])
     wrote("results", out / "results.jsonl")
@@ -97,7 +103,6 @@ def trials(
         wrote("montage", out / file)
 
 
-@app.command("tune")
 @user_errors
 def tune_command(
     segmenter: str = typer.Option(..., help="Checkpoint (.pt) or 'oracle'."),

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import user_errors, wrote
+from wastegan_cli.common import user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 

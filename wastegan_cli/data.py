@@ -7,8 +7,8 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import fail, user_errors, wrote
 from wastegan.data.layout import DatasetError
+from wastegan_cli.common import fail, user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 

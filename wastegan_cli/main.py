@@ -5,8 +5,8 @@ from __future__ import annotations
 import typer
 
 from wastegan import __version__
-from wastegan.cli import data, gan, grasp, seg, sim
-from wastegan.cli.demo import demo
+from wastegan_cli import data, gan, grasp, seg, sim
+from wastegan_cli.demo import demo
 
 app = typer.Typer(
     name="wastegan",
@@ -32,3 +32,7 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import user_errors, wrote
-from wastegan.cli.sim import app
+from wastegan_cli.common import user_errors, wrote
 
 
 def parse_class(value: str | None) -> int | None:
@@ -23,7 +22,6 @@ def parse_class(value: str | None) -> int | None:
     return cls
 
 
-@app.command("trial")
 @user_errors
 def trial(
     segmenter: str = typer.Option("oracle", "--segmenter", help="Segmenter checkpoint (.pt) or 'oracle'."),
@@ -33,7 +31,7 @@ def trial(
     html: Path = typer.Option(None, "--html", help="Write a self-contained Meshcat replay of the trial here."),
     out: Path = typer.Option(Path("sim_trial"), "--out", help="Folder for record.json, montage.png and the configs."),
     config: Path = typer.Option(None, "--config", help="Cell config YAML (default: the packaged 'lab' preset)."),
-    grasp_config: Path = typer.Option(None, "--grasp-config", help="GraspParams YAML (default: GraspParams())."),
+    grasp_config: Path = typer.Option(None, "--grasp-config", help="GraspParams YAML (default: sized to the cup)."),
 ) -> None:
     """Settle a lab scene, run one pick attempt and print its record as JSON."""
     if paper_only and contaminant is not None:
@@ -52,8 +50,7 @@ def run_and_save_trial(segmenter: str, seed: int, contaminant_class: int | None,
     from wastegan.grasp import GraspParams
 
     cell_config = SortingCellConfig.from_yaml(config) if config is not None else SortingCellConfig.preset("lab")
-    params = GraspParams.from_yaml(grasp_config) if grasp_config is not None else \
-        GraspParams(cup_radius_m=cell_config.suction.radius)
+    params = GraspParams.from_yaml(grasp_config) if grasp_config is not None else cell_config.default_grasp_params()
     meshcat = None
     if html is not None:
         from pydrake.geometry import Meshcat

@@ -1,0 +1,148 @@
+"""The sorting cell's configuration (``SortingCellConfig``, YAML presets ``presets/cell_*.yaml``) and
+the scene of a trial it defines (``sample_trial_scene``).
+
+One owner per number: the cell's geometry, camera size and trial timing are here; the suction cup
+(``SuctionParams``, its ``seal_threshold`` included), the motion (``PlannerParams``), IK and PD gains
+are nested configs; the grasp selection and the approach/descend offsets the planner uses are
+``wastegan.grasp.GraspParams``, which is not part of the cell config (it is tuned on its own):
+``default_grasp_params`` is the one place its default for a cell (sized to the cell's cup) is made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+from drake_systems.ik import IkOptions
+from drake_systems.planner import PlannerParams
+from drake_systems.suction import SuctionParams
+from drake_systems.ur5 import Ur5Gains
+from wastegan.classes import CONTAMINANTS
+from wastegan.config import load_yaml, save_yaml, to_dict
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+# keys of former cell configs whose number now has one owner elsewhere
+MOVED_KEYS = {
+    ("planner", "approach_offset"): "GraspParams.approach_offset_m (the grasp YAML)",
+    ("planner", "descend_offset"): "GraspParams.descend_offset_m (the grasp YAML)",
+    ("planner", "seal_threshold"): "suction.seal_threshold",
+}
+
+
+@dataclasses.dataclass
+class PlaceBinConfig:
+    center: tuple[float, float] = (0.25, -0.46)  # xy of the bin centre in W (m)
+    inner_size: tuple[float, float] = (0.50, 0.40)  # inner x, y extent (m): a 35 cm cardboard piece fits
+    wall_height: float = 0.10
+    wall_thickness: float = 0.012
+    color: tuple[float, float, float, float] = (0.15, 0.35, 0.75, 1.0)
+
+
+@dataclasses.dataclass
+class SortingCellConfig:
+    """Everything that defines a cell; YAML presets in drake_systems/presets/cell_*.yaml."""
+
+    domain: str = "lab"  # scene preset name or YAML path (surface, camera, lighting, clutter)
+    width: int = 320  # camera image size (the grasp deprojection uses the same intrinsics)
+    height: int = 240
+    n_paper: int | None = None  # override the preset's paper count (None = preset range)
+    # x, y, z, yaw of base_link in W. The base stands on a pedestal of height z so the upper arm clears
+    # the work bin's near wall (0.24 m ahead of the base in the lab preset).
+    robot_base: tuple[float, float, float, float] = (0.0, 0.0, 0.10, 0.0)
+    pedestal_size: tuple[float, float] = (0.16, 0.16)
+    place_bin: PlaceBinConfig = dataclasses.field(default_factory=PlaceBinConfig)
+    suction: SuctionParams = dataclasses.field(default_factory=SuctionParams)
+    planner: PlannerParams = dataclasses.field(default_factory=PlannerParams)
+    ik: IkOptions = dataclasses.field(default_factory=IkOptions)
+    gains: Ur5Gains = dataclasses.field(default_factory=Ur5Gains)
+    max_trial_time: float = 14.0  # simulated seconds after settling before the attempt is called off
+    check_interval: float = 0.1  # simulated seconds between checks for the planner's end
+    settle_max_time: float | None = 1.5  # override the scene preset's settle.max_time (s); None keeps it
+    # rest test before the robot looks (override the preset's v_tol / w_tol; None keeps them): the
+    # dataset presets accept 5 cm/s, at which a rolling can moves several cm before the cup arrives
+    settle_v_tol: float | None = 0.01  # m/s
+    settle_w_tol: float | None = 0.2  # rad/s
+    # after the planner ends, simulate on until the contaminant is at rest (these tolerances), at
+    # most this long, checking every rest_check_interval, so a released object is judged where it
+    # lands, not in flight
+    rest_max_time: float = 1.0
+    rest_check_interval: float = 0.05
+    time_step: float | None = None  # override the preset's plant time step (s); None keeps it (2 ms: the suction
+    # force's stability bound scales with 1/h^2, and at 4 ms light sheets slip off during the lift)
+
+    def __post_init__(self):
+        if self.width < 16 or self.height < 16:
+            raise ValueError(f"camera size must be at least 16x16, got {self.width}x{self.height}")
+        if len(self.robot_base) != 4:
+            raise ValueError(f"robot_base must be [x, y, z, yaw], got {self.robot_base!r}")
+        if not self.max_trial_time > 0 or not self.check_interval > 0:
+            raise ValueError("max_trial_time and check_interval must be > 0")
+        if not self.rest_max_time >= 0 or not self.rest_check_interval > 0:
+            raise ValueError(f"rest_max_time must be >= 0 and rest_check_interval > 0, got "
+                             f"{self.rest_max_time!r}, {self.rest_check_interval!r}")
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> SortingCellConfig:
+        try:
+            return load_yaml(cls, path, overrides)
+        except ValueError as err:
+            moved = [f"{section}.{key} is now {where}" for (section, key), where in MOVED_KEYS.items()
+                     if f"{path}.{section}: unknown key(s)" in str(err) and key in str(err).split(";")[0]]
+            if moved:
+                raise ValueError(f"{err} ({'; '.join(moved)})") from None
+            raise
+
+    @classmethod
+    def preset(cls, name: str = "lab") -> SortingCellConfig:
+        """A packaged preset: ``cell_<name>.yaml`` in drake_systems/presets."""
+        path = PRESET_DIR / f"cell_{name}.yaml"
+        if not path.is_file():
+            choices = sorted(p.stem[5:] for p in PRESET_DIR.glob("cell_*.yaml"))
+            raise ValueError(f"unknown cell preset {name!r}; expected one of {', '.join(choices)}")
+        return cls.from_yaml(path)
+
+    def save(self, path: str | os.PathLike) -> None:
+        save_yaml(self, path)
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+    def default_grasp_params(self):
+        """The ``GraspParams`` a cell uses when none are given: the defaults, with the erosion sized
+        to this cell's suction cup (the one place this default is made)."""
+        from wastegan.grasp import GraspParams
+
+        return GraspParams(cup_radius_m=self.suction.radius)
+
+
+def trial_contaminants(seed: int, contaminant_class: int | None = None, paper_only: bool = False) -> list[int]:
+    """The contaminant classes of a trial's scene: ``[contaminant_class]``, ``[]`` for paper only,
+    or (``contaminant_class=None``) the class cycling with the seed, ``CONTAMINANTS[seed % 4]``."""
+    if paper_only:
+        if contaminant_class is not None:
+            raise ValueError("give either contaminant_class or paper_only, not both")
+        return []
+    if contaminant_class is None:
+        return [CONTAMINANTS[int(seed) % len(CONTAMINANTS)]]
+    if contaminant_class not in CONTAMINANTS:
+        raise ValueError(f"contaminant_class must be one of {list(CONTAMINANTS)} or None, got {contaminant_class!r}")
+    return [int(contaminant_class)]
+
+
+def sample_trial_scene(config: SortingCellConfig, seed: int, contaminant_class: int | None = None,
+                       paper_only: bool = False):
+    """The ``SceneSpec`` of a trial: the config's domain with paper + one contaminant (see
+    ``trial_contaminants``), the config's camera size, and its settle overrides applied."""
+    from drake_systems.scene import sample_scene
+
+    contaminants = trial_contaminants(seed, contaminant_class, paper_only)
+    spec = sample_scene(config.domain, int(seed), contaminants=contaminants, n_paper=config.n_paper,
+                        width=config.width, height=config.height)
+    overrides = {"max_time": config.settle_max_time, "time_step": config.time_step, "v_tol": config.settle_v_tol,
+                 "w_tol": config.settle_w_tol}
+    overrides = {k: float(v) for k, v in overrides.items() if v is not None}
+    if overrides:
+        spec.settle = dataclasses.replace(spec.settle, **overrides)
+    return spec
