@@ -45,7 +45,7 @@ A trial is four public steps of ``SortingTrial`` on a ``Simulator`` of a diagram
 and the application (``cell.steps`` for ``cell.diagram``; ``run_trial`` builds the trial's diagram and
 runs exactly these)::
 
-    trial = SortingTrial(station, systems["planner"])  # or: cell.steps
+    trial = SortingTrial(station, systems["planner"], "oracle")  # or: cell.steps
     simulator = Simulator(diagram)
     settled = trial.settle(simulator)                  # arm parked at home, scene to rest (<= settle.max_time)
     observation = trial.observe(simulator, settled)    # the ground truth as the robot looks; the attempt starts
@@ -276,10 +276,10 @@ def add_application(builder, station: SortingStation, *, segmenter="oracle", gra
 class SortingTrial:
     """The four public steps of a trial (module docstring) on a ``Simulator`` of a diagram that holds
     ``station`` and the application's ``planner`` (any diagram: ``SortingCell``'s, or one built with
-    ``build_station`` + ``add_application`` and systems of one's own). ``segmenter_name`` goes into
-    the record."""
+    ``build_station`` + ``add_application`` and systems of one's own). ``segmenter_name`` names the
+    segmenter in the record."""
 
-    def __init__(self, station: SortingStation, planner, segmenter_name: str = "oracle"):
+    def __init__(self, station: SortingStation, planner, segmenter_name: str):
         self.station, self.planner, self.segmenter_name = station, planner, segmenter_name
         self.config, self.spec = station.config, station.spec
         self.plant, self.scene = station.plant, station.scene

@@ -165,7 +165,7 @@ def test_own_advance_to_loop_reproduces_run_trial(config):
     station = builder.AddSystem(build_station(config, sample_trial_scene(config, SEED, CLASS)))
     systems = add_application(builder, station)
     simulator = Simulator(builder.Build())
-    trial = SortingTrial(station, systems["planner"])
+    trial = SortingTrial(station, systems["planner"], "oracle")
     observation = trial.observe(simulator, trial.settle(simulator))
     context = simulator.get_context()
     while not trial.finished(context, observation):

@@ -8,6 +8,14 @@ import typer
 
 from wastegan_cli.common import fail, user_errors, wrote
 
+# Options both commands take (typer reads an Option's metadata; one object serves both signatures).
+WORKERS = typer.Option(None, min=1,
+                       help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray).")
+EXECUTOR = typer.Option("local", help="'local' worker processes or 'ray'.")
+ADDRESS = typer.Option(None, help="Ray cluster address (default: start a local Ray).")
+CELL_CONFIG = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults).")
+TIME_BUDGET = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout).")
+
 
 def parse_segmenters(specs: list[str]) -> dict[str, str]:
     """``NAME=CKPT`` / ``NAME=oracle`` (a bare ``oracle`` or ``CKPT`` is named after itself) -> {name: spec}."""
@@ -51,14 +59,13 @@ def trials(
     out: Path = typer.Option(..., help="Output folder (resumed when it already holds results)."),
     runs: int = typer.Option(58, min=0, help="Contaminant runs per segmenter (classes cycle 1..4)."),
     paper_only_runs: int = typer.Option(10, min=0, help="Paper-only runs per segmenter (for FPR)."),
-    workers: int | None = typer.Option(
-        None, min=1, help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray)."),
-    executor: str = typer.Option("local", help="'local' worker processes or 'ray'."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start a local Ray)."),
+    workers: int | None = WORKERS,
+    executor: str = EXECUTOR,
+    address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed: picks the scenes, the same for every segmenter."),
     grasp_params: Path | None = typer.Option(None, help="GraspParams YAML (default: sized to the cell's cup)."),
-    cell_config: Path | None = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults)."),
-    time_budget: float = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout)."),
+    cell_config: Path | None = CELL_CONFIG,
+    time_budget: float = TIME_BUDGET,
     incomplete: str = typer.Option("exclude", help="Errored/timed-out trials in the rates: 'exclude' or 'fail'."),
     thumbnails: bool = typer.Option(True, help="Write a per-trial thumbnail (camera, mask, grasp) for montages."),
     retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again "
@@ -111,15 +118,14 @@ def tune_command(
     runs_per_trial: int = typer.Option(8, min=1, help="Contaminant runs per Optuna trial (fixed scenes)."),
     paper_only_runs: int = typer.Option(4, min=0, help="Paper-only runs per Optuna trial (for FPR)."),
     max_fpr: float = typer.Option(0.2, min=0.0, max=1.0, help="Constraint: FPR must not exceed this."),
-    workers: int | None = typer.Option(
-        None, min=1, help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray)."),
-    executor: str = typer.Option("local", help="'local' worker processes or 'ray'."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start a local Ray)."),
+    workers: int | None = WORKERS,
+    executor: str = EXECUTOR,
+    address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed (the scenes) and sampler seed."),
     grasp_params: Path | None = typer.Option(None, help="Base GraspParams YAML for the fields not searched."),
-    cell_config: Path | None = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults)."),
+    cell_config: Path | None = CELL_CONFIG,
     storage: str | None = typer.Option(None, help="Optuna storage URL (default: sqlite:///OUT/study.db)."),
-    time_budget: float = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout)."),
+    time_budget: float = TIME_BUDGET,
 ) -> None:
     """Search GraspParams with Optuna: maximise A_G subject to FPR <= --max-fpr (resumable study)."""
     from drake_systems.trials.tune import tune
