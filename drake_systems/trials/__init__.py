@@ -2,12 +2,12 @@
 
     from drake_systems.trials import CellTrialRunner, LocalExecutor, build_protocol, run_batch, write_report
 
-    runners = {"no_aug": CellTrialRunner("models/noaug.pt"), "oracle": CellTrialRunner("oracle")}
-    with LocalExecutor(workers=2, time_budget_s=300) as executor:
-        rows = run_batch(runners, build_protocol(58, 10, seed=0), "out/trials", executor)
-    summary = write_report(rows, "out/trials")        # summary.json/.md, bars.png, montages
-
-        tune("oracle", "out/tune", n_trials=20)           # Optuna over GraspParams -> best_params.yaml
+    if __name__ == "__main__":  # workers start with "spawn", which re-imports the main script
+        runners = {"no_aug": CellTrialRunner("models/noaug.pt"), "oracle": CellTrialRunner("oracle")}
+        with LocalExecutor(workers=2, time_budget_s=300) as executor:
+            rows = run_batch(runners, build_protocol(58, 10, seed=0), "out/trials", executor)
+        summary = write_report(rows, "out/trials")    # summary.json/.md, bars.png, montages
+        tune("oracle", "out/tune", n_trials=20)       # Optuna over GraspParams -> best_params.yaml
 
 Modules: protocol (run list), results (rows, results.jsonl), metrics (rates, Wilson intervals,
 McNemar), runner (worker-side task execution), cell_runner (the Drake cell as a trial runner),
