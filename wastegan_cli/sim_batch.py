@@ -6,8 +6,15 @@ from pathlib import Path
 
 import typer
 
-from wastegan.cli.common import user_errors, wrote
-from wastegan.cli.sim import app
+from wastegan_cli.common import fail, user_errors, wrote
+
+# Options both commands take (typer reads an Option's metadata; one object serves both signatures).
+WORKERS = typer.Option(None, min=1,
+                       help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray).")
+EXECUTOR = typer.Option("local", help="'local' worker processes or 'ray'.")
+ADDRESS = typer.Option(None, help="Ray cluster address (default: start a local Ray).")
+CELL_CONFIG = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults).")
+TIME_BUDGET = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout).")
 
 
 def parse_segmenters(specs: list[str]) -> dict[str, str]:
@@ -46,30 +53,33 @@ def _existing(path: Path | None, what: str) -> str | None:
     return str(path.resolve())
 
 
-@app.command("trials")
 @user_errors
 def trials(
     segmenter: list[str] = typer.Option(..., "--segmenter", help="NAME=CKPT or NAME=oracle; repeat to compare."),
     out: Path = typer.Option(..., help="Output folder (resumed when it already holds results)."),
     runs: int = typer.Option(58, min=0, help="Contaminant runs per segmenter (classes cycle 1..4)."),
     paper_only_runs: int = typer.Option(10, min=0, help="Paper-only runs per segmenter (for FPR)."),
-    workers: int | None = typer.Option(
-        None, min=1, help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray)."),
-    executor: str = typer.Option("local", help="'local' worker processes or 'ray'."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start a local Ray)."),
+    workers: int | None = WORKERS,
+    executor: str = EXECUTOR,
+    address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed: picks the scenes, the same for every segmenter."),
     grasp_params: Path | None = typer.Option(None, help="GraspParams YAML (default: sized to the cell's cup)."),
-    cell_config: Path | None = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults)."),
-    time_budget: float = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout)."),
+    cell_config: Path | None = CELL_CONFIG,
+    time_budget: float = TIME_BUDGET,
     incomplete: str = typer.Option("exclude", help="Errored/timed-out trials in the rates: 'exclude' or 'fail'."),
     thumbnails: bool = typer.Option(True, help="Write a per-trial thumbnail (camera, mask, grasp) for montages."),
+    retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again "
+                                                 "(timed-out trials are kept)."),
 ) -> None:
-    """Run the paper's protocol for each segmenter on the same scenes; write A_C/A_G/FPR with intervals."""
+    """Run the paper's protocol for each segmenter on the same scenes; write A_C/A_G/FPR with intervals.
+
+    Exits 1, saying why, when no trial ran to its end (every one errored or timed out)."""
     from drake_systems.trials.batch import run_batch
     from drake_systems.trials.cell_runner import CellTrialRunner
     from drake_systems.trials.executors import make_executor
     from drake_systems.trials.protocol import build_protocol
     from drake_systems.trials.report import summary_markdown, write_report
+    from drake_systems.trials.results import BatchFailed
     from wastegan.grasp.params import GraspParams
 
     _check_executor(executor, address)
@@ -85,8 +95,11 @@ def trials(
         for name, target in specs.items()
     }
     protocol = build_protocol(runs, paper_only_runs, seed)
-    with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
-        rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails)
+    try:
+        with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
+            rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails, retry_errors=retry_errors)
+    except BatchFailed as err:
+        fail(str(err), code=1)
     summary = write_report(rows, out, incomplete)
     print(summary_markdown(summary).split("\n## ")[0])
     wrote("results", out / "results.jsonl")
@@ -97,7 +110,6 @@ def trials(
         wrote("montage", out / file)
 
 
-@app.command("tune")
 @user_errors
 def tune_command(
     segmenter: str = typer.Option(..., help="Checkpoint (.pt) or 'oracle'."),
@@ -106,15 +118,14 @@ def tune_command(
     runs_per_trial: int = typer.Option(8, min=1, help="Contaminant runs per Optuna trial (fixed scenes)."),
     paper_only_runs: int = typer.Option(4, min=0, help="Paper-only runs per Optuna trial (for FPR)."),
     max_fpr: float = typer.Option(0.2, min=0.0, max=1.0, help="Constraint: FPR must not exceed this."),
-    workers: int | None = typer.Option(
-        None, min=1, help="Parallel worker processes, or Ray actors (default: 1 local, every CPU on Ray)."),
-    executor: str = typer.Option("local", help="'local' worker processes or 'ray'."),
-    address: str | None = typer.Option(None, help="Ray cluster address (default: start a local Ray)."),
+    workers: int | None = WORKERS,
+    executor: str = EXECUTOR,
+    address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed (the scenes) and sampler seed."),
     grasp_params: Path | None = typer.Option(None, help="Base GraspParams YAML for the fields not searched."),
-    cell_config: Path | None = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults)."),
+    cell_config: Path | None = CELL_CONFIG,
     storage: str | None = typer.Option(None, help="Optuna storage URL (default: sqlite:///OUT/study.db)."),
-    time_budget: float = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout)."),
+    time_budget: float = TIME_BUDGET,
 ) -> None:
     """Search GraspParams with Optuna: maximise A_G subject to FPR <= --max-fpr (resumable study)."""
     from drake_systems.trials.tune import tune
