@@ -198,7 +198,9 @@ def test_patch_sets_are_read_as_stored_and_refused_at_another_scale(tmp_path):
     with pytest.raises(DatasetError, match="patch set at scale 160 cannot be read at scale 32"):
         SegmentationDataset(tmp_path, "train", scale=32, crop=32, mode="full")
     with pytest.raises(DatasetError, match="smaller than crop 64"):
-        SegmentationDataset(tmp_path, "train", scale=160, crop=64, mode="full")[0]
+        SegmentationDataset(tmp_path, "train", scale=160, crop=64, mode="random_crop")[0]
+    # full mode never crops: a patch set reads whole whatever the crop (it defaults to the scale)
+    assert SegmentationDataset(tmp_path, "train", scale=160, mode="full")[0]["mask"].shape == (32, 32)
 
 
 def test_masks_resized_nearest_only():
