@@ -125,7 +125,7 @@ def test_cli_train_then_eval(data, tmp_path):
 def test_default_preset_is_the_robot_model():
     cfg = load_preset("default")
     assert (cfg.arch, cfg.encoder, cfg.scale, cfg.crop, cfg.epochs, cfg.batch_size) == (
-        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 160, 64, 40, 16)
+        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 160, 64, 20, 16)
     assert (cfg.crops_per_frame, cfg.scale_jitter, cfg.focus_prob, cfg.calibrate) == (8, (0.8, 1.25), 0.5, True)
     tiny = load_preset("tiny")
     assert (tiny.scale, tiny.crop, tiny.crops_per_frame, tiny.scale_jitter, tiny.focus_prob, tiny.calibrate) == (
