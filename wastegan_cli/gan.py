@@ -153,6 +153,14 @@ def quality(
     print(f"KID {result['kid']:.5f} ± {result['kid_std']:.5f} ({result['n_real']} real, {result['n_fake']} "
           f"generated, {result['n_subsets']} subsets of {result['subset_size']}, scale {result['scale']}, "
           f"{result['crop']}² patches)")
+    if checkpoint is not None:
+        from wastegan.gan.quality import generator_mask_statistics
+
+        masks = generator_mask_statistics(checkpoint, n, seed, real_root=real)
+        result["masks"] = masks
+        print(f"masks of {n} samples: contaminant share {masks['contaminant_share']:.4f} (real "
+              f"{masks['real_contaminant_share']:.4f}, x{masks['ratio_to_real_share']:.2f}), classes "
+              f"{', '.join(masks['classes_present'])}, mean max probability {masks['mean_max_prob']:.3f}")
     if pairs:
         pc = measure_pair_consistency(real_root=real, segmenter=features, checkpoint=checkpoint,
                                       synthetic_root=synthetic, real_split=real_split,

@@ -149,6 +149,14 @@ def config_from_dict(data: dict[str, Any], source: str = "checkpoint") -> GanCon
     model = data.get("model") if isinstance(data, dict) else None
     if isinstance(model, dict) and "scale" not in model and "resolution" in model:
         data = {**data, "model": {**model, "scale": model["resolution"]}}
+    loss = data.get("loss") if isinstance(data, dict) else None
+    if isinstance(loss, dict) and "clamp_images" in loss:
+        # A key of an earlier version: off, it changed nothing; on (a straight-through clamp in front of
+        # D, since replaced by loss.range_weight) the run cannot be continued or rebuilt as it trained.
+        if loss["clamp_images"]:
+            raise ValueError(f"{source}: loss.clamp_images (a straight-through clamp, removed) is on; this run "
+                             f"was trained by an earlier version and cannot be loaded")
+        data = {**data, "loss": {k: v for k, v in loss.items() if k != "clamp_images"}}
     return from_dict(GanConfig, data, source).validate()
 
 

@@ -197,6 +197,42 @@ def generator_samples(checkpoint: str | os.PathLike, n: int, seed: int, batch: i
     return images, masks, {"scale": cfg.model.scale, "crop": cfg.model.resolution, **info}
 
 
+@torch.inference_mode()
+def generator_mask_statistics(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 32,
+                              real_root: str | os.PathLike | None = None) -> dict[str, Any]:
+    """What ``n`` generated masks (samples 0..n-1 of ``gan generate --seed``) hold: the argmax share of
+    every class, the contaminant share beside the real train share, which classes appear, and the mean
+    top-class probability (``--min-confidence`` blanks pixels below its value)."""
+    from wastegan.classes import CLASS_NAMES, NUM_CLASSES
+    from wastegan.gan.generate import load_generator
+    from wastegan.gan.sampling import sample_inputs
+
+    g, _, info = load_generator(checkpoint)
+    counts = torch.zeros(NUM_CLASSES, dtype=torch.float64)
+    conf_sum, below_half, pixels = 0.0, 0.0, 0
+    for start in range(0, n, batch):
+        z, noise = sample_inputs(g, seed, list(range(start, min(n, start + batch))))
+        _, logits = g(z, mixing_prob=0.0, noise=noise)
+        conf, labels = torch.softmax(logits, 1).max(1)
+        counts += torch.bincount(labels.flatten(), minlength=NUM_CLASSES).double()
+        conf_sum += float(conf.double().sum())
+        below_half += float((conf < 0.5).sum())
+        pixels += labels.numel()
+    shares = (counts / counts.sum()).tolist()
+    result = {"n": n, "seed": seed, "step": info["step"],
+              "shares": {name: shares[i] for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES])},
+              "contaminant_share": 1.0 - shares[0],
+              "classes_present": [name for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES]) if counts[i] > 0],
+              "mean_max_prob": conf_sum / pixels, "fraction_below_0.5": below_half / pixels}
+    if real_root is not None:
+        from wastegan.data.stats import class_frequencies
+
+        freqs = class_frequencies(real_root, ("train",))["frequencies"]
+        result["real_contaminant_share"] = 1.0 - freqs[CLASS_NAMES[0]]
+        result["ratio_to_real_share"] = result["contaminant_share"] / result["real_contaminant_share"]
+    return result
+
+
 def generator_images(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 16) -> tuple[np.ndarray, dict]:
     """``n`` images of a GAN training checkpoint's EMA generator (sample i as in ``gan generate``)."""
     if n < 2:
