@@ -63,6 +63,7 @@ class LossConfig:
     collapse_guard: bool = False
     share_anchor_weight: float = 1.0   # weight of the class-share anchor when the guard is on
     share_ema: float = 0.99          # EMA of the real class shares the anchor pulls toward
+    mask_entropy_weight: float = 0.0  # L_ent: mean softmax entropy of the generated masks (guard.py)
     range_weight: float = 0.0        # L_range: keeps generated pixels in the real images' [-1, 1] (guard.py)
     seg_feature_matching_weight: float = 0.0  # SemanticGAN: L1 between D_seg features of generated and real
 

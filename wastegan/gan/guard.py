@@ -22,6 +22,15 @@ The guard has two parts, both switched on by ``loss.collapse_guard``:
    It constrains only how much of each class a batch holds, never where: placing classes on objects is
    left to D_seg and L_imc.
 
+Confident masks: D_seg sees only the straight-through hard mask, so nothing in the adversarial game asks
+the softmax to be confident, and the EMA generator (an average of generators whose objects sit in
+different places) then gives soft masks whose argmax is mostly background: measured at step 2000 of a
+run, the training generator's contaminant share was 8.6 % (real 10.1 %) and the EMA generator's 1.6 % at
+a mean top-class probability of 0.59. ``loss.mask_entropy_weight`` adds the mean softmax entropy of the
+generated masks (entropy minimisation, Grandvalet & Bengio 2004), so masks commit to one class per pixel:
+
+       L_ent = − E_pixels[ Σ_c p_c log p_c ]
+
 Generated images are kept in the range of the real ones by ``range_loss`` (``loss.range_weight``): real
 images never leave [-1, 1], so out-of-range generated pixels would be an easy cue for D. A penalty rather
 than a clamp in front of D: a straight-through clamp lets pixels drift without bound (D sees ±1 whatever
@@ -41,6 +50,11 @@ def straight_through_one_hot(probs: torch.Tensor) -> torch.Tensor:
     """(B, C, H, W) probabilities -> one-hot of the argmax in the forward pass, gradient of ``probs``."""
     hard = F.one_hot(probs.argmax(1), probs.shape[1]).permute(0, 3, 1, 2).to(probs.dtype)
     return hard + probs - probs.detach()
+
+
+def mask_entropy(probs: torch.Tensor) -> torch.Tensor:
+    """L_ent: mean over pixels of −Σ_c p_c log p_c for (B, C, H, W) softmax probabilities."""
+    return -(probs * torch.log(probs.clamp_min(1e-8))).sum(1).mean()
 
 
 def range_loss(images: torch.Tensor, limit: float = 1.0) -> torch.Tensor:

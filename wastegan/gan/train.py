@@ -41,7 +41,7 @@ from wastegan.gan.augment import diff_augment, parse_policy
 from wastegan.gan.config import GanConfig, config_from_dict
 from wastegan.gan.discriminator import Discriminator, MultiScalePatchDiscriminator
 from wastegan.gan.generator import Generator, build_generator
-from wastegan.gan.guard import ClassShareAnchor, range_loss, straight_through_one_hot
+from wastegan.gan.guard import ClassShareAnchor, mask_entropy, range_loss, straight_through_one_hot
 from wastegan.gan.losses import (
     ImageLabelCorrelationLoss,
     build_perceptual_backbone,
@@ -353,6 +353,10 @@ class GanTrainer:
             loss_share = self.anchor(fake_mask, real_onehot)
             terms["g_share"] = loss_share
             loss_g = loss_g + lo.share_anchor_weight * loss_share
+        if lo.mask_entropy_weight > 0:
+            loss_ent = mask_entropy(fake_probs)
+            terms["g_ent"] = loss_ent
+            loss_g = loss_g + lo.mask_entropy_weight * loss_ent
         if lo.range_weight > 0:
             loss_range = range_loss(fake_img)
             terms["g_range"] = loss_range

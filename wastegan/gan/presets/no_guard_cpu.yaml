@@ -13,12 +13,13 @@ loss:
   collapse_guard: false
   share_anchor_weight: 1.0
   range_weight: 1.0
+  mask_entropy_weight: 0.2
   diffaugment: color,translation,cutout
 train:
   lr_g: 0.002
   lr_d: 0.002
   lr_mapping: 0.00002
-  ema_kimg: 2.5
+  ema_kimg: 1.0
   ema_rampup: 0.05
   checkpoint_every: 250
   sample_every: 500

@@ -1,6 +1,6 @@
 # SemanticGAN (Li et al., CVPR 2021) as its authors built it (nv-tlabs/semanticGAN_code), at the CPU budget
-# of wastegan_cpu (same patches, widths, lr, EMA and steps): StyleGAN2 synthesis blocks, linear D outputs;
-# the image discriminator with the logistic (non-saturating) loss, the (image, mask) discriminator a
+# of wastegan_cpu (same patches, widths, lr and steps; EMA half-life 2.5 kimg): StyleGAN2 synthesis
+# blocks, linear D outputs; the image discriminator with the logistic (non-saturating) loss, the (image, mask) discriminator a
 # three-scale patch discriminator with the hinge loss (cADV with k = 1 and alpha = 1 is the hinge) and L1
 # feature matching at weight 2; lazy R1 on both every 16 steps; style mixing 0.9; D_seg's gradient stopped
 # before the image branch; unlabeled frames for the image discriminator (pass --unlabeled ROOT).
