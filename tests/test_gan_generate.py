@@ -129,3 +129,15 @@ def test_cli_generate(checkpoint, tmp_path):
     missing = CliRunner().invoke(app, ["gan", "generate", "--checkpoint", str(tmp_path / "none.pt"), "--n", "1",
                                        "--out", str(tmp_path / "g2")])
     assert missing.exit_code == 2 and "none.pt" in missing.output
+
+
+def test_raw_weights_generate_the_training_generators_samples(checkpoint, tmp_path):
+    ema = generate_dataset(checkpoint, 3, tmp_path / "ema", seed=1, progress=False)["root"]
+    raw = generate_dataset(checkpoint, 3, tmp_path / "raw", seed=1, progress=False, weights="raw")["root"]
+    assert json.loads((tmp_path / "raw" / "meta.json").read_text())["generation"]["generator"] == "raw"
+    a, b = _pairs(tmp_path / "ema"), _pairs(tmp_path / "raw")
+    assert any(not np.array_equal(a[k][0], b[k][0]) for k in a)  # other weights, other images
+    with pytest.raises(DatasetError, match="other settings"):  # a set keeps the weights it was made with
+        generate_dataset(checkpoint, 3, ema, seed=1, progress=False, weights="raw")
+    with pytest.raises(ValueError, match="--weights"):
+        generate_dataset(checkpoint, 3, tmp_path / "bad", seed=1, progress=False, weights="best")

@@ -105,13 +105,16 @@ def generate(
     min_confidence: float | None = typer.Option(None, "--min-confidence",
                                                 help="Mark pixels whose top class probability is below this as 255."),
     split: str = typer.Option("train", "--split", help="Split folder to write."),
+    weights: str = typer.Option("ema", "--weights", help="ema (the EMA generator) or raw (the training "
+                                                          "generator's weights)."),
 ) -> None:
     """Generate N synthetic image/mask pairs (resumable, deterministic per seed)."""
     from wastegan.gan.generate import generate_dataset
     from wastegan.gan.perf import reuse_freed_memory
 
     reuse_freed_memory()
-    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split)
+    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split,
+                              weights=weights)
     speed = f", {result['seconds_per_sample']:.3f} s/sample" if result["seconds_per_sample"] else ""
     print(f"{result['written']} written, {result['skipped']} already there{speed}")
     wrote("synthetic dataset", result["root"])

@@ -110,7 +110,10 @@ def run_metrics(run: Path, tests: dict[str, Path]) -> dict[str, Any]:
     saved = json.loads(cache.read_text()) if cache.is_file() else {"metrics": {}}
     for name, root in tests.items():
         if name not in saved["metrics"]:
-            result = evaluate(run / "best.pt", root, "test", progress=False)
+            done = run / f"eval_{name}" / "metrics.json"  # a `seg eval --out RUN/eval_NAME` of the same data
+            result = json.loads(done.read_text()) if done.is_file() else None
+            if result is None or Path(result["data"]).resolve() != Path(root).resolve():
+                result = evaluate(run / "best.pt", root, "test", progress=False)
             saved["metrics"][name] = {k: result[k] for k in ("miou", "iou", "ece", "ece_uncalibrated", "frames")}
             saved["metrics"][name]["data"] = str(root)
             write_json(cache, saved)

@@ -45,8 +45,12 @@ def load_generator(checkpoint: str | os.PathLike, ema: bool = True) -> tuple[Gen
     return g, cfg, info
 
 
+WEIGHTS = ("ema", "raw")  # the EMA generator (sampling default) or the training generator's own weights
+
+
 def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLike, batch: int = 8, seed: int = 0,
-                     min_confidence: float | None = None, split: str = "train", progress: bool = True) -> dict:
+                     min_confidence: float | None = None, split: str = "train", progress: bool = True,
+                     weights: str = "ema") -> dict:
     """Write samples 0..n-1 that are not complete yet; returns {written, skipped, root, seconds_per_sample}."""
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
@@ -56,9 +60,12 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
         raise ValueError(f"--min-confidence must be in [0, 1], got {min_confidence}")
     out = Path(out)
     checkpoint = Path(checkpoint)
-    g, cfg, info = load_generator(checkpoint)
+    if weights not in WEIGHTS:
+        raise ValueError(f"--weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    g, cfg, info = load_generator(checkpoint, ema=weights == "ema")
     digest = file_sha256(checkpoint)
-    identity = {"checkpoint_sha256": digest, "seed": seed, "min_confidence": min_confidence, "split": split}
+    identity = {"checkpoint_sha256": digest, "seed": seed, "min_confidence": min_confidence, "split": split,
+                "generator": weights}
     meta = read_meta(out)
     if meta:
         if meta.get("source") != SOURCE:
@@ -82,7 +89,7 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
         "crop": cfg.model.resolution,
         "generation": {**identity, "n": n_total, "checkpoint": str(checkpoint.resolve()),
                        "checkpoint_step": info["step"], "preset": info["preset"], "training_seed": info["seed"],
-                       "generator": "ema", "name_pattern": "gan_{index:06d}"},
+                       "name_pattern": "gan_{index:06d}"},
         "config": to_dict(cfg),
     }
     write_meta(out, meta)

@@ -185,13 +185,13 @@ def dataset_crops(root: str | os.PathLike, split: str, scale: int, crop: int, n:
     return (np.stack(crops), np.stack(masks)) if with_masks else np.stack(crops)
 
 
-def generator_samples(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 16
+def generator_samples(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 16, ema: bool = True
                       ) -> tuple[np.ndarray, np.ndarray, dict]:
     """``n`` image/mask pairs of a GAN training checkpoint's EMA generator (sample i as in ``gan generate``)."""
     from wastegan.gan.generate import load_generator
     from wastegan.gan.sampling import render_samples
 
-    g, cfg, info = load_generator(checkpoint)
+    g, cfg, info = load_generator(checkpoint, ema=ema)
     pairs = [render_samples(g, seed, list(range(s, min(n, s + batch)))) for s in range(0, n, batch)]
     images, masks = np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
     return images, masks, {"scale": cfg.model.scale, "crop": cfg.model.resolution, **info}
@@ -199,7 +199,7 @@ def generator_samples(checkpoint: str | os.PathLike, n: int, seed: int, batch: i
 
 @torch.inference_mode()
 def generator_mask_statistics(checkpoint: str | os.PathLike, n: int, seed: int, batch: int = 32,
-                              real_root: str | os.PathLike | None = None) -> dict[str, Any]:
+                              real_root: str | os.PathLike | None = None, ema: bool = True) -> dict[str, Any]:
     """What ``n`` generated masks (samples 0..n-1 of ``gan generate --seed``) hold: the argmax share of
     every class, the contaminant share beside the real train share, which classes appear, and the mean
     top-class probability (``--min-confidence`` blanks pixels below its value)."""
@@ -207,7 +207,7 @@ def generator_mask_statistics(checkpoint: str | os.PathLike, n: int, seed: int, 
     from wastegan.gan.generate import load_generator
     from wastegan.gan.sampling import sample_inputs
 
-    g, _, info = load_generator(checkpoint)
+    g, _, info = load_generator(checkpoint, ema=ema)
     counts = torch.zeros(NUM_CLASSES, dtype=torch.float64)
     conf_sum, below_half, pixels = 0.0, 0.0, 0
     for start in range(0, n, batch):
@@ -219,7 +219,7 @@ def generator_mask_statistics(checkpoint: str | os.PathLike, n: int, seed: int, 
         below_half += float((conf < 0.5).sum())
         pixels += labels.numel()
     shares = (counts / counts.sum()).tolist()
-    result = {"n": n, "seed": seed, "step": info["step"],
+    result = {"n": n, "seed": seed, "step": info["step"], "generator": "ema" if ema else "raw",
               "shares": {name: shares[i] for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES])},
               "contaminant_share": 1.0 - shares[0],
               "classes_present": [name for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES]) if counts[i] > 0],
