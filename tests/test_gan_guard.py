@@ -44,7 +44,7 @@ def test_range_loss_is_zero_inside_the_real_range_and_pulls_escaped_pixels_back(
     assert float(range_loss(inside)) == 0.0
     x = torch.tensor([-3.0, 0.5, 2.0], requires_grad=True)
     loss = range_loss(x)
-    assert float(loss) == pytest.approx((4.0 + 0.0 + 1.0) / 3)
+    assert float(loss.detach()) == pytest.approx((4.0 + 0.0 + 1.0) / 3)
     (grad,) = torch.autograd.grad(loss, x)
     # the gradient points every escaped pixel back toward [-1, 1] and leaves the others alone
     assert grad[0] < 0 and grad[1] == 0 and grad[2] > 0
