@@ -47,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 from pathlib import Path
 
 import cv2
@@ -80,6 +81,25 @@ from drake_systems.presets import DomainPreset, SettlePreset, load_preset
 from wastegan.camera import PinholeCamera
 from wastegan.classes import BACKGROUND, CONTAMINANTS, IGNORE_INDEX
 from wastegan.config import from_dict, to_dict
+
+
+class _KnownDrakeNotice(logging.Filter):
+    """Drops Drake's warning that rigid half spaces take no part in deformable contact: it comes with
+    every HalfSpace registered in a plant (each scene's floor), and nothing deformable is simulated here."""
+
+    TEXT = "half spaces are not currently supported for deformable contact"
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.TEXT not in record.getMessage()
+
+
+def _quiet_known_drake_notices() -> None:
+    drake_log = logging.getLogger("drake")
+    if not any(isinstance(f, _KnownDrakeNotice) for f in drake_log.filters):
+        drake_log.addFilter(_KnownDrakeNotice())
+
+
+_quiet_known_drake_notices()
 
 SURFACE_LABEL = 10000
 OBJECT_LABEL_BASE = 10001

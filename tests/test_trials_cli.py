@@ -41,7 +41,21 @@ def test_bad_arguments_exit_2_with_a_clear_error(tmp_path, args, message):
     assert not (tmp_path / "out" / "results.jsonl").exists()
 
 
-def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path):
+def test_a_bad_cell_config_is_refused_before_the_batch_starts(tmp_path):
+    bad = tmp_path / "cell.yaml"
+    bad.write_text("suction:\n  vacuum: 3\n")
+    args = ["sim", "trials", "--segmenter", "oracle", "--out", str(tmp_path / "out"), "--runs", "1",
+            "--paper-only-runs", "0", "--cell-config", str(bad), "--no-thumbnails"]
+    result = cli.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "error:" in result.output and "unknown key(s) vacuum" in result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path, monkeypatch):
+    from drake_systems.trials.cell_runner import CellTrialRunner
+
+    monkeypatch.setattr(CellTrialRunner, "validate", lambda self: None)  # let the bad config reach the workers
     bad = tmp_path / "cell.yaml"
     bad.write_text("suction:\n  vacuum: 3\n")  # read inside the worker: every trial errors
     args = ["sim", "trials", "--segmenter", "oracle", "--out", str(tmp_path / "out"), "--runs", "1",
@@ -49,4 +63,4 @@ def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path):
     result = cli.invoke(app, args)
     assert result.exit_code == 1, result.output
     assert "no trial of the batch" in result.output and "unknown key(s) vacuum" in result.output
-    assert "retries the errored trials" in result.output
+    assert "retries the errored and timed-out trials" in result.output

@@ -1,6 +1,11 @@
 """Atomic file writes: write to a temporary file in the same folder, then rename over the target.
 
 A reader never sees a half-written file, and a crash mid-write leaves the previous version intact.
+Temporary files are named ``.NAME.XXXXXXXX.tmp`` (hidden, and without the target's suffix unless a
+writer needs it to pick the format, like matplotlib), so they never look like data; a kill -9 can
+leave one behind, which ``remove_stale_temps`` deletes (writers call it on the folders they own).
+A write that fails (a full disk: ``OSError`` ENOSPC) removes its temporary file and re-raises with
+the target's name in the error.
 """
 
 from __future__ import annotations
@@ -8,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -44,13 +50,41 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     try:
         yield tmp_path
         os.replace(tmp_path, target)
+    except OSError as err:
+        if err.filename is None or str(err.filename) == str(tmp_path):
+            err.filename = str(target)  # name what the user asked for, not the temporary file
+        raise
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
 
 
+# mkstemp's random part is 8 characters of [a-z0-9_]; the suffix (if any) is the target's.
+_TEMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?$")
+
+
+def is_temp_name(name: str) -> bool:
+    """Whether ``name`` is a temporary file of ``atomic_path`` (readers skip these)."""
+    return bool(_TEMP_NAME.match(name))
+
+
+def remove_stale_temps(folder: str | os.PathLike) -> int:
+    """Delete ``atomic_path`` temporary files left in ``folder`` (not recursive) by a killed writer;
+    returns how many. Call it only while no other process writes there (e.g. under ``folder_lock``)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    removed = 0
+    for path in folder.iterdir():
+        if path.is_file() and is_temp_name(path.name):
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+                removed += 1
+    return removed
+
+
 def write_bytes(target: str | os.PathLike, data: bytes) -> None:
-    with atomic_path(target) as tmp:
+    with atomic_path(target, suffix="") as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
@@ -59,7 +93,7 @@ def write_bytes(target: str | os.PathLike, data: bytes) -> None:
 
 def copy_file(source: str | os.PathLike, target: str | os.PathLike) -> Path:
     """Copy ``source`` to ``target`` atomically (a reader never sees a half-copied file)."""
-    with atomic_path(target) as tmp:
+    with atomic_path(target, suffix="") as tmp:
         shutil.copyfile(source, tmp)
     return Path(target)
 
@@ -101,8 +135,12 @@ def torch_save(target: str | os.PathLike, obj: Any) -> None:
     """``torch.save`` atomically (checkpoints are never half-written)."""
     import torch
 
-    with atomic_path(target) as tmp:
-        torch.save(obj, tmp)
+    with atomic_path(target, suffix="") as tmp:
+        # Through a Python file, so that a full disk is an OSError (ENOSPC), not torch's RuntimeError.
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
 
 
 def save_figure(fig: Any, target: str | os.PathLike, dpi: int = 120) -> Path:

@@ -17,4 +17,15 @@ def load_torch_file(path: str | os.PathLike, what: str, error: type[Exception] =
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unpickling failure means "not a file we can use"
-        raise error(f"{path}: not a readable {what} ({err})") from None
+        raise error(f"{path}: not a readable {what} ({_reason(err)})") from None
+
+
+def _reason(err: Exception) -> str:
+    """The informative line of torch.load's error (its weights-only failures are a page of advice)."""
+    text = str(err).strip()
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        detail = next((line.strip() for line in text.split(marker, 1)[1].splitlines() if line.strip()), "")
+        return f"unpickling failed: {detail}" if detail else "unpickling failed"
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return lines[0] if lines else type(err).__name__

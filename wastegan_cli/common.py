@@ -1,10 +1,12 @@
-"""Helpers shared by the command modules: error reporting and output announcements."""
+"""Helpers shared by the command modules: error reporting, output checks and announcements."""
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import typer
 
@@ -12,11 +14,46 @@ from wastegan.data.layout import DatasetError
 
 # Errors that are the user's input, reported as one clear line and exit code 2 (no traceback).
 USER_ERRORS = (DatasetError, FileNotFoundError, ValueError)
+# File-system refusals that are the situation, not a bug: a full disk, a path that is a file where a
+# folder is needed (or the reverse), no permission. Reported as ``error: ...`` with exit code 2 too.
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+FILESYSTEM_ERRNOS = (*NO_SPACE, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES, errno.EPERM,
+                     errno.EROFS, errno.ENAMETOOLONG)
+# How libraries that wrap the C error report a full disk (SQLite via SQLAlchemy, PyTorch's zip writer).
+NO_SPACE_TEXT = ("No space left on device", "database or disk is full")
 
 
 def fail(message: str, code: int = 2) -> None:
     typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
     raise typer.Exit(code)
+
+
+def _chain(err: BaseException):
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        yield err
+        err = err.__cause__ or err.__context__
+
+
+def disk_full(err: BaseException) -> bool:
+    """Whether ``err`` (or an error it was raised from) says the disk or quota is full."""
+    return any((isinstance(e, OSError) and e.errno in NO_SPACE) or any(t in str(e) for t in NO_SPACE_TEXT)
+               for e in _chain(err))
+
+
+def _where(err: BaseException) -> str:
+    for e in _chain(err):
+        if isinstance(e, OSError) and e.filename is not None:
+            return f" writing {e.filename}"
+    return ""
+
+
+def filesystem_message(err: OSError) -> str:
+    """``PATH: reason`` for an OSError (both file names for a rename)."""
+    names = [str(n) for n in (err.filename, err.filename2) if n is not None]
+    reason = err.strerror or str(err)
+    return f"{' -> '.join(names)}: {reason}" if names else reason
 
 
 def user_errors(fn: Callable) -> Callable:
@@ -30,8 +67,41 @@ def user_errors(fn: Callable) -> Callable:
             fail(str(err), code=3)
         except USER_ERRORS as err:
             fail(str(err))
+        except Exception as err:  # noqa: BLE001 - only the disk-full / file-system cases are handled here
+            if disk_full(err):
+                fail(f"no space left on the device{_where(err)}: free some space and run the command again "
+                     "(finished outputs are kept; the interrupted write left no partial file)")
+            if isinstance(err, OSError) and err.errno in FILESYSTEM_ERRNOS:
+                fail(filesystem_message(err))
+            raise
 
     return wrapper
+
+
+def _parents_are_folders(path: Path, option: str) -> None:
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+            return
+
+
+def check_out_dir(path: Path | None, option: str = "--out") -> None:
+    """``path`` must be a folder or not exist yet (and no part of it may be a file)."""
+    if path is None:
+        return
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {path}: exists and is not a folder (expected a folder to write into)")
+    _parents_are_folders(path, option)
+
+
+def check_out_file(path: Path | None, option: str = "--out") -> None:
+    """``path`` must be a file (it is replaced) or not exist yet, in a folder that can exist."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise ValueError(f"{option} {path}: is a folder (expected a file name to write)")
+    _parents_are_folders(path, option)
 
 
 def wrote(what: str, path) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from wastegan.data.layout import DatasetError
-from wastegan_cli.common import fail, user_errors, wrote
+from wastegan_cli.common import check_out_dir, check_out_file, fail, user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -26,6 +26,8 @@ def render(
 ) -> None:
     """Render labeled RGB-D frames of the simulated waste world with Drake."""
     from drake_systems.dataset import render_dataset
+
+    check_out_dir(out)
 
     summary = render_dataset(domain=domain, split=split, n=n, seed=seed, out=out, width=width, height=height)
     wrote(f"{summary['rendered']} new frames ({summary['skipped']} already complete) to split {split!r}",
@@ -55,6 +57,9 @@ def stats(
     """Per-class pixel frequencies (ignore pixels excluded)."""
     from wastegan.atomic import write_json
     from wastegan.data.stats import class_frequencies, plot_class_frequencies
+
+    check_out_file(plot, "--plot")
+    check_out_file(json_out, "--json")
 
     result = class_frequencies(root, tuple(split) if split else None)
     print(f"{result['frames']} frames in {', '.join(result['splits'])}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import user_errors, wrote
+from wastegan_cli.common import check_out_dir, check_out_file, user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -40,6 +40,7 @@ def train(
     from wastegan.gan.perf import reuse_freed_memory
     from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer
 
+    check_out_dir(out)
     reuse_freed_memory()
     if steps < 1:
         raise ValueError(f"--steps must be >= 1, got {steps}")
@@ -107,11 +108,19 @@ def generate(
     split: str = typer.Option("train", "--split", help="Split folder to write."),
 ) -> None:
     """Generate N synthetic image/mask pairs (resumable, deterministic per seed)."""
+    from wastegan.atomic import remove_stale_temps
+    from wastegan.data.layout import IMAGE_DIR, MASK_DIR, split_dir
     from wastegan.gan.generate import generate_dataset
     from wastegan.gan.perf import reuse_freed_memory
+    from wastegan.locking import folder_lock
 
+    check_out_dir(out)
     reuse_freed_memory()
-    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split)
+    with folder_lock(out):  # one writer; then a killed run's temporary files can go
+        for folder in (out, split_dir(out, split) / IMAGE_DIR, split_dir(out, split) / MASK_DIR):
+            remove_stale_temps(folder)
+        result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence,
+                                  split=split)
     speed = f", {result['seconds_per_sample']:.3f} s/sample" if result["seconds_per_sample"] else ""
     print(f"{result['written']} written, {result['skipped']} already there{speed}")
     wrote("synthetic dataset", result["root"])
@@ -145,6 +154,7 @@ def quality(
     from wastegan.atomic import write_json
     from wastegan.gan.quality import measure_kid, measure_pair_consistency
 
+    check_out_file(out)
     if n < 2:
         raise ValueError(f"--n must be >= 2, got {n}")
     result = measure_kid(real_root=real, features=features, checkpoint=checkpoint, synthetic_root=synthetic,

@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from wastegan_cli.common import user_errors
+from wastegan_cli.common import check_out_file, user_errors
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -85,6 +85,8 @@ def predict(
     from wastegan.grasp import GraspParams, select_grasps
     from wastegan.grasp.overlay import draw_overlay
 
+    check_out_file(out)
+    check_out_file(json_out, "--json")
     grasp_params = GraspParams.from_yaml(params) if params else GraspParams()
     if top_k is not None:
         grasp_params = grasp_params.replace(top_k=top_k)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import user_errors, wrote
+from wastegan.data.layout import DatasetError
+from wastegan_cli.common import check_out_dir, user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -32,6 +34,31 @@ def _parse_pairs(items: list[str], option: str) -> dict[str, str]:
     return pairs
 
 
+def _set_threads(threads: int | None) -> None:
+    if threads is None:
+        return
+    if threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {threads}")
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+# What a run folder holds before its first epoch finished: the record of the request, no weights yet.
+_RUN_RECORDS = ("run.json", "config.yaml")
+
+
+def _forget_unstarted_run(out: Path, remove_folder: bool) -> None:
+    """After a failed start in a folder that was new or empty: remove the run records the attempt wrote
+    (no weights were saved), so the next attempt is a new run, not a forced --resume."""
+    if not out.is_dir() or any((out / name).exists() for name in ("last.pt", "best.pt")):
+        return
+    for name in _RUN_RECORDS:
+        (out / name).unlink(missing_ok=True)
+    if remove_folder and not any(out.iterdir()):
+        out.rmdir()
+
+
 @app.command()
 @user_errors
 def train(
@@ -54,18 +81,26 @@ def train(
     threads: int | None = typer.Option(None, help="torch CPU threads."),
 ) -> None:
     """Train a segmenter on real (+ ratio x synthetic) frames."""
-    import torch
-
     from wastegan.seg.train import load_preset, train_segmenter
 
-    if threads:
-        torch.set_num_threads(threads)
+    _set_threads(threads)
+    check_out_dir(out)
+    if not math.isfinite(ratio) or ratio < 0:
+        raise ValueError(f"--ratio must be a number >= 0 (synthetic frames per real frame), got {ratio:g}")
     cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, scale=scale, crop=crop,
                       batch_size=batch_size, seed=seed,
                       encoder_weights=str(encoder_weights) if encoder_weights else None)
     print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
           f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
-    summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume, init_from=init_from)
+    existed = out.exists()
+    fresh = not resume and not (existed and any(out.iterdir()))
+    try:
+        summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume,
+                                  init_from=init_from)
+    except (DatasetError, FileNotFoundError, ValueError):
+        if fresh:  # bad input found after the run folder was started (e.g. an unreadable val mask)
+            _forget_unstarted_run(out, remove_folder=not existed)
+        raise
     val = summary["best_val_miou"]
     print(f"best val mIoU: {'n/a (no val split)' if val is None else f'{val:.4f}'} (epoch {summary['best_epoch']})")
     wrote("checkpoint", summary["checkpoint"])
@@ -85,6 +120,7 @@ def eval_(
     from wastegan.seg.eval import evaluate, markdown_table
 
     out = out or checkpoint.parent / f"eval_{split}"
+    check_out_dir(out)
     result = evaluate(checkpoint, data, split, out)
     print(markdown_table(result))
     wrote("metrics", out / "metrics.json")
@@ -107,13 +143,11 @@ def sweep(
     threads: int | None = typer.Option(None, help="torch CPU threads."),
 ) -> None:
     """The augmentation-ratio study: one model per (model, source, ratio, seed), table and plots."""
-    import torch
-
     from wastegan.seg.sweep import run_sweep
     from wastegan.seg.train import load_preset
 
-    if threads:
-        torch.set_num_threads(threads)
+    _set_threads(threads)
+    check_out_dir(out)
     cfg = load_preset(preset, epochs=epochs)
     run_sweep(cfg, real, _parse_pairs(synthetic, "--synthetic"), _parse_list(ratios, float, "--ratios"), out,
               models=model or None, seeds=_parse_list(seeds, int, "--seeds"), finetune=finetune,

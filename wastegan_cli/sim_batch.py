@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import fail, user_errors, wrote
+from wastegan_cli.common import check_out_dir, fail, user_errors, wrote
 
 # Options both commands take (typer reads an Option's metadata; one object serves both signatures).
 WORKERS = typer.Option(None, min=1,
@@ -68,12 +68,15 @@ def trials(
     time_budget: float = TIME_BUDGET,
     incomplete: str = typer.Option("exclude", help="Errored/timed-out trials in the rates: 'exclude' or 'fail'."),
     thumbnails: bool = typer.Option(True, help="Write a per-trial thumbnail (camera, mask, grasp) for montages."),
-    retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again "
-                                                 "(timed-out trials are kept)."),
+    retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again."),
+    retry_timeouts: bool = typer.Option(True, help="On resume, run the trials that timed out again (e.g. with a "
+                                                   "larger --time-budget)."),
 ) -> None:
     """Run the paper's protocol for each segmenter on the same scenes; write A_C/A_G/FPR with intervals.
 
-    Exits 1, saying why, when no trial ran to its end (every one errored or timed out)."""
+    Every checkpoint is loaded before the batch starts (a corrupt or wrong-kind file is an error, exit 2);
+    a second batch into the same --out is refused while one runs. Exits 1, saying why, when no trial ran
+    to its end (every one errored or timed out)."""
     from drake_systems.trials.batch import run_batch
     from drake_systems.trials.cell_runner import CellTrialRunner
     from drake_systems.trials.executors import make_executor
@@ -83,6 +86,7 @@ def trials(
     from wastegan.grasp.params import GraspParams
 
     _check_executor(executor, address)
+    check_out_dir(out)
     if incomplete not in ("exclude", "fail"):
         raise ValueError(f"--incomplete must be 'exclude' or 'fail', got {incomplete!r}")
     specs = parse_segmenters(segmenter)
@@ -97,7 +101,8 @@ def trials(
     protocol = build_protocol(runs, paper_only_runs, seed)
     try:
         with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
-            rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails, retry_errors=retry_errors)
+            rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails, retry_errors=retry_errors,
+                             retry_timeouts=retry_timeouts)
     except BatchFailed as err:
         fail(str(err), code=1)
     summary = write_report(rows, out, incomplete)
@@ -114,45 +119,119 @@ def trials(
 def tune_command(
     segmenter: str = typer.Option(..., help="Checkpoint (.pt) or 'oracle'."),
     trials: int = typer.Option(..., "--trials", min=1, help="Completed Optuna trials the study should hold."),
-    out: Path = typer.Option(..., help="Output folder: study.db, best_params.yaml, tradeoff.png."),
+    out: Path = typer.Option(..., help="Output folder: study.db, tradeoff.png, best_params.yaml, tune_summary.json."),
     runs_per_trial: int = typer.Option(8, min=1, help="Contaminant runs per Optuna trial (fixed scenes)."),
-    paper_only_runs: int = typer.Option(4, min=0, help="Paper-only runs per Optuna trial (for FPR)."),
-    max_fpr: float = typer.Option(0.2, min=0.0, max=1.0, help="Constraint: FPR must not exceed this."),
+    paper_only_runs: int = typer.Option(4, min=1, help="Paper-only runs per Optuna trial (for FPR)."),
+    max_fpr: float = typer.Option(0.2, min=0.0, max=1.0,
+                                  help="Operating point: the highest A_G with FPR <= this, chosen from the stored "
+                                       "trials (another value on a finished study answers without simulating)."),
     workers: int | None = WORKERS,
     executor: str = EXECUTOR,
     address: str | None = ADDRESS,
-    seed: int = typer.Option(0, min=0, help="Protocol seed (the scenes) and sampler seed."),
-    grasp_params: Path | None = typer.Option(None, help="Base GraspParams YAML for the fields not searched."),
+    seed: int = typer.Option(0, min=0, help="Protocol seed (the tuning scenes) and sampler seed."),
+    grasp_params: Path | None = typer.Option(None, help="Base GraspParams YAML: the fields not searched and the "
+                                                        "'defaults' of the held-out check (default: the cell's)."),
     cell_config: Path | None = CELL_CONFIG,
     storage: str | None = typer.Option(None, help="Optuna storage URL (default: sqlite:///OUT/study.db)."),
     time_budget: float = TIME_BUDGET,
+    startup_trials: int = typer.Option(8, min=1, help="Random proposals before TPE models the front."),
+    holdout_seed: int | None = typer.Option(None, min=0,
+                                            help="Also run the chosen parameters and the defaults on this protocol "
+                                                 "seed's scenes (held out from tuning) and report both."),
+    holdout_runs: int | None = typer.Option(None, min=1, help="Contaminant runs of the held-out check "
+                                                               "(default: --runs-per-trial)."),
+    holdout_paper_only_runs: int | None = typer.Option(None, min=1, help="Paper-only runs of the held-out check "
+                                                                          "(default: --paper-only-runs)."),
 ) -> None:
-    """Search GraspParams with Optuna: maximise A_G subject to FPR <= --max-fpr (resumable study)."""
+    """Map the A_G / FPR trade-off of GraspParams with Optuna (resumable study); pick the operating point.
+
+    Exits 1, saying why, when no trial meets --max-fpr (tradeoff.png and tune_summary.json show the front)."""
+    import time
+
+    from drake_systems.trials.results import BatchFailed
     from drake_systems.trials.tune import tune
     from wastegan.grasp.params import GraspParams
 
+    started = time.monotonic()
     _check_executor(executor, address)
+    check_out_dir(out)
     target = parse_segmenters([f"tuned={segmenter}"])["tuned"]
-    summary = tune(
-        segmenter=target if target == "oracle" else str(Path(target).resolve()),
-        out=out,
-        n_trials=trials,
-        runs_per_trial=runs_per_trial,
-        paper_only_runs=paper_only_runs,
-        max_fpr=max_fpr,
-        seed=seed,
-        workers=workers,
-        executor=executor,
-        address=address,
-        time_budget_s=time_budget,
-        base_params=GraspParams.from_yaml(grasp_params) if grasp_params else None,
-        cell_config=_existing(cell_config, "cell config"),
-        storage=storage,
-    )
-    best = summary["best"]
-    feasible = "" if best["feasible"] else f" (no trial met FPR <= {max_fpr}; lowest-FPR trial shown)"
-    print(f"best trial #{best['number']}: A_G={best['a_g']:.3f} FPR={best['fpr'] or 0.0:.3f}{feasible}")
+    try:
+        summary = tune(
+            segmenter=target if target == "oracle" else str(Path(target).resolve()),
+            out=out,
+            n_trials=trials,
+            runs_per_trial=runs_per_trial,
+            paper_only_runs=paper_only_runs,
+            max_fpr=max_fpr,
+            seed=seed,
+            workers=workers,
+            executor=executor,
+            address=address,
+            time_budget_s=time_budget,
+            base_params=GraspParams.from_yaml(grasp_params) if grasp_params else None,
+            cell_config=_existing(cell_config, "cell config"),
+            storage=storage,
+            n_startup_trials=startup_trials,
+            holdout_seed=holdout_seed,
+            holdout_runs=holdout_runs,
+            holdout_paper_only_runs=holdout_paper_only_runs,
+        )
+    except BatchFailed as err:
+        fail(f"{err}\nThe study stopped; running the command again runs this trial again.", code=1)
+    print(tune_report(summary))
+    if summary["simulated_trials"] == 0:
+        print(f"answered from the {summary['n_trials']} stored trials without simulating "
+              f"({time.monotonic() - started:.1f} s)")
     wrote("study", out / "study.db" if storage is None else storage)
-    wrote("best params", out / "best_params.yaml")
     wrote("trade-off plot", out / "tradeoff.png")
     wrote("summary", out / "tune_summary.json")
+    if summary["best"] is None:
+        lowest = summary["lowest_fpr"]
+        fail(f"no trial met FPR <= {max_fpr:g} (the lowest FPR is {lowest['fpr']:.3f}, trial #{lowest['number']}, "
+             f"A_G {lowest['a_g']:.3f}); best_params.yaml not written. Relax --max-fpr or run more --trials; "
+             f"the front is in {out / 'tradeoff.png'}", code=1)
+    wrote("best params", out / "best_params.yaml")
+
+
+def _rate(rate: dict | None) -> str:
+    if rate is None or rate.get("value") is None:
+        return "n/a"
+    return f"{rate['value']:.3f} [{rate['low']:.2f}, {rate['high']:.2f}] ({rate['k']}/{rate['n']})"
+
+
+def tune_report(summary: dict) -> str:
+    """The front, the chosen point and the held-out check as Markdown."""
+    lines = [f"Pareto front of {summary['n_trials']} trials (A_G up, FPR down; unfinished runs count as failures):",
+             "", "| trial | A_G | FPR | A_C | threshold | cup radius (m) | min area (px) |", "|---|---|---|---|---|---|---|"]
+    by_number = {r["number"]: r for r in summary["trials"]}
+    for number in summary["front"]:
+        r = by_number[number]
+        g = r["grasp_params"]
+        mark = " *" if summary["best"] is not None and number == summary["best"]["number"] else ""
+        lines.append(f"| #{number}{mark} | {r['a_g']:.3f} | {r['fpr']:.3f} | {r['a_c']:.3f} | {g['threshold']:.3f} "
+                     f"| {g['cup_radius_m']:.4f} | {g['min_area_px']} |")
+    best = summary["best"]
+    lines.append("")
+    if best is not None:
+        lines.append(f"chosen for FPR <= {summary['max_fpr']:g}: trial #{best['number']}, A_G={best['a_g']:.3f} "
+                     f"FPR={best['fpr']:.3f}")
+    holdout = summary.get("holdout")
+    if holdout:
+        lines += ["", f"held-out check (protocol seed {holdout['seed']}: {holdout['runs']} contaminant + "
+                      f"{holdout['paper_only_runs']} paper-only runs):", "",
+                  "| parameters | A_G | FPR | A_C | errors | timeouts |", "|---|---|---|---|---|---|"]
+        for key in ("tuned", "default"):
+            entry = holdout.get(key)
+            if entry is None:
+                continue
+            label = f"chosen (trial #{entry['trial']})" if key == "tuned" else "defaults"
+            lines.append(f"| {label} | {_rate(entry['a_g'])} | {_rate(entry['fpr'])} | {_rate(entry['a_c'])} "
+                         f"| {entry['n_error']} | {entry['n_timeout']} |")
+        for metric, cmp in (holdout.get("tuned_vs_default") or {}).items():
+            if cmp["n_pairs"] == 0:
+                continue
+            p = "n/a" if cmp["p_value"] is None else f"{cmp['p_value']:.3f}"
+            lines.append(f"{metric}: chosen - defaults = {cmp['difference']:+.3f} on {cmp['n_pairs']} paired runs "
+                         f"(exact McNemar p = {p})")
+    return "\n".join(lines)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import user_errors, wrote
+from wastegan_cli.common import check_out_dir, check_out_file, user_errors, wrote
 
 
 def parse_class(value: str | None) -> int | None:
@@ -34,8 +34,13 @@ def trial(
     grasp_config: Path = typer.Option(None, "--grasp-config", help="GraspParams YAML (default: sized to the cup)."),
 ) -> None:
     """Settle a lab scene, run one pick attempt and print its record as JSON."""
+    if seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer (the scene seed), got {seed}")
     if paper_only and contaminant is not None:
         raise ValueError("give either --class or --paper-only, not both")
+    # Before the trial runs: a path that cannot be written must not cost a simulation.
+    check_out_dir(out)
+    check_out_file(html, "--html")
     data = run_and_save_trial(segmenter, seed, parse_class(contaminant), paper_only, out, html=html,
                               config=config, grasp_config=grasp_config)
     print(json.dumps(data, indent=2))

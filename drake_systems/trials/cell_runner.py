@@ -7,7 +7,9 @@ trial (``run_trial(..., grasp_params=...)``; the shared cell is never changed) a
 different parameters reuse the same cell. The grasp parameters include the planner's approach and
 descend offsets (``GraspParams.approach_offset_m`` / ``descend_offset_m``, their only owner), so
 tuning them has an effect. Without grasp params the cell's default applies
-(``SortingCellConfig.default_grasp_params``).
+(``SortingCellConfig.default_grasp_params``). ``validate()`` checks all three in the calling process
+(batches and studies call it before they start, so a corrupt checkpoint is one clear error, not a
+batch of error rows).
 """
 
 from __future__ import annotations
@@ -25,6 +27,16 @@ from wastegan.classes import colorize_mask
 from wastegan.hashing import file_sha256
 
 THUMBNAIL_HEIGHT = 160  # px; camera view | mask, side by side
+
+
+def check_segmenter(segmenter: str) -> None:
+    """``segmenter`` is "oracle" or a loadable segmenter checkpoint (network rebuilt, weights fitted);
+    raises FileNotFoundError or ``CheckpointError`` (a ValueError) naming the file otherwise."""
+    if segmenter == "oracle":
+        return
+    from wastegan.seg.infer import Segmenter
+
+    Segmenter.load(segmenter)
 
 
 @dataclass(frozen=True)
@@ -49,6 +61,12 @@ class CellTrialRunner:
             "cell_config_sha256": None if self.cell_config is None else file_sha256(self.cell_config),
             "grasp_params": self.grasp_params,
         }
+
+    def validate(self) -> None:
+        """Load the segmenter, the cell config and the grasp params here, raising what a worker would."""
+        check_segmenter(self.segmenter)
+        self.config()
+        self._params()
 
     def _params(self):
         from wastegan.grasp import GraspParams

@@ -18,6 +18,7 @@ import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import threading
 import time
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -77,8 +78,43 @@ def _complete_row(task: TrialTask, row: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------- local
 
 
-def _worker_main(conn: multiprocessing.connection.Connection, cache_size: int) -> None:
+PARENT_CHECK_S = 0.5  # how often a local worker checks that the batch process is still there
+
+
+def _exit_with_parent(death_signal: bool = True, period_s: float = PARENT_CHECK_S) -> None:
+    """End this worker process as soon as the batch process that started it is gone.
+
+    A killed batch (kill -9, out of memory) cannot stop its workers, and a trial can run for minutes
+    before the worker next reads its pipe: without this the workers would simulate on for nobody.
+    Linux's parent-death signal does it at once (``death_signal``: armed only when the worker was
+    started from the parent's main thread, since the signal follows the starting thread, not the
+    process); a daemon thread polling the parent id covers the rest (the parent is this process's
+    parent at start: the batch process under "spawn", the fork server, which ends with it, otherwise).
+    """
+    import ctypes
+    import signal
+
+    if death_signal:
+        try:
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        except (OSError, AttributeError):  # not Linux: the thread below does it
+            pass
+
+    parent_pid = os.getppid()
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(70)  # orphaned: nobody reads the results any more
+            time.sleep(period_s)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _worker_main(conn: multiprocessing.connection.Connection, cache_size: int, death_signal: bool = False) -> None:
     """Worker loop: receive a pickled task, reply (row, cached keys); None or a closed pipe ends it."""
+    _exit_with_parent(death_signal)
     os.environ.update(WORKER_ENV)
     cache = CellCache(cache_size)
     while True:
@@ -95,7 +131,9 @@ def _worker_main(conn: multiprocessing.connection.Connection, cache_size: int) -
 class _LocalWorker:
     def __init__(self, context: multiprocessing.context.BaseContext, cache_size: int):
         self.conn, child = context.Pipe(duplex=True)
-        self.process = context.Process(target=_worker_main, args=(child, cache_size), daemon=True)
+        from_main_thread = threading.current_thread() is threading.main_thread()
+        self.process = context.Process(target=_worker_main, args=(child, cache_size, from_main_thread),
+                                       daemon=True)
         self.process.start()
         child.close()
         self.cached_keys: list[str] = []

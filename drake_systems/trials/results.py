@@ -4,9 +4,10 @@ One JSON object per line, one line per finished trial. The batch process is the 
 finished trial is appended, flushed and fsync'ed before the next one is recorded, so a kill loses at
 most the line being written. On resume the file is read back, a truncated last line (the kill's
 leftover) is cut off, and the (segmenter, run id) pairs already present are skipped, except errored
-ones, which are run again (``run_batch(..., retry_errors=True)``, the default): a retry appends its
-row, and per pair the first row that is not an error is the result (else the latest error). Other
-duplicates keep their first occurrence: nothing is lost or counted twice.
+and timed-out ones, which are run again (``run_batch(..., retry_errors=True, retry_timeouts=True)``,
+the defaults): a retry appends its row, and per pair the first row of a trial that ran to its end
+is the result (else the latest error or timeout). Other duplicates keep their first occurrence:
+nothing is lost or counted twice.
 """
 
 from __future__ import annotations
@@ -132,15 +133,15 @@ class ResultsLog:
 
 
 def _first_per_key(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
-    """One row per (segmenter, run id), in order of first appearance: the first row that is not an
-    error (a retried error is superseded silently), else the latest error."""
+    """One row per (segmenter, run id), in order of first appearance: the first row of a trial that ran
+    to its end (a retried error or timeout is superseded silently), else the latest error/timeout."""
     kept: dict[tuple[str, str], dict[str, Any]] = {}
     for row in rows:
         key = row_key(row)
         old = kept.get(key)
-        if old is None or old.get("status") == STATUS_ERROR:
-            kept[key] = row  # first row, or a retry of an errored trial (dict order stays the first's)
-        elif row.get("status") != STATUS_ERROR or old.get("status") != STATUS_ERROR:
+        if old is None or old.get("status") != STATUS_OK:
+            kept[key] = row  # first row, or a retry of an unfinished trial (dict order stays the first's)
+        else:
             warnings.warn(f"{path}: duplicate result for {key}; keeping the first", stacklevel=3)
     return list(kept.values())
 

@@ -1,25 +1,39 @@
-"""Grasp-parameter tuning with Optuna: maximise A_G subject to FPR <= max_fpr on fixed scenes.
+"""Grasp-parameter tuning as an operating curve: Optuna maps the A_G / FPR trade-off of GraspParams.
 
-Formulation (single objective with a constraint): every Optuna trial proposes ``GraspParams``, runs
-the same batch of protocol runs (``runs_per_trial`` contaminant + ``paper_only_runs`` paper-only
-scenes from one protocol seed, so trials are compared on identical scenes) and reports
+Formulation: a two-objective study, maximise A_G and minimise FPR. Every Optuna trial proposes a
+``GraspParams``, runs the same batch of protocol runs (``runs_per_trial`` contaminant and
+``paper_only_runs`` paper-only scenes from one protocol seed, so trials are compared on identical
+scenes) and reports (A_G, FPR). Runs that errored or timed out count as failures here (a contaminant
+not sorted, a paper-only run that picked: ``incomplete="fail"``), so parameters cannot look good by
+making trials fail. The answer is the front, not one point: the Pareto set (no other trial has both a
+higher A_G and a lower FPR) is plotted as ``tradeoff.png``, and the operating point is a query on the
+stored trials,
 
-    objective   A_G                          (maximised)
-    constraint  FPR - max_fpr <= 0           (``Trial.set_constraint``; TPE samples feasibly)
+    best(max_fpr) = the trial with the highest A_G among those with FPR <= max_fpr
+                    (ties: lower FPR, then higher A_C, then the earlier trial),
 
-A constraint rather than a second objective because the paper's use is "sort as much as possible
-without picking paper more than X% of the time": the answer is one parameter set, not a front.
-The best trial is the feasible one with the highest A_G (Optuna's ``study.best_trial`` with
-constraints); if no trial is feasible the one with the lowest FPR is reported and marked so.
+so another ``max_fpr`` on a finished study answers at once, without simulating anything.
 
-The study lives in SQLite (``sqlite:///OUT/study.db``) so a stopped tuning resumes and several
-processes can share it: ``n_trials`` counts completed trials in the study, and a trial killed
-mid-way is detected by Optuna's heartbeat and retried with the same parameters. Each parameter set's
-batch is kept under ``OUT/batches/<params hash>/`` (resumable like any batch, so a retried trial
-re-uses the runs it already finished).
+Stored per trial (Optuna user attributes, in the study): the grasp params, A_C/A_G/FPR with their
+Wilson intervals, error/timeout counts, the batch folder and every run's outcome (status, recognised,
+grasped, picked, predicted class, grasp score, failure reason); ``tune_summary.json`` repeats them.
 
-Search space (``SEARCH_SPACE``): cup radius, score type with a threshold range per score type,
-minimum component area, and the planner's approach/descend offsets.
+Resuming: the study lives in SQLite (``OUT/study.db``) and ``OUT`` is locked, so one process writes a
+study. The sampler is TPE, re-seeded for every proposal from (seed, number of completed trials when
+it is asked) (``SlotSeededTPE``): the k-th proposal depends only on the seed and the k completed
+trials before it, so a resumed study draws exactly what an uninterrupted one would have. A trial
+left RUNNING by a killed process (or failed by an interruption) is marked FAIL on the next start and
+its slot is proposed again, with the same parameters; its batch under ``OUT/batches/<params hash>/``
+keeps the runs it finished, so only the rest are simulated.
+
+Search space (``search_space``): cup radius, minimum component area, the planner's approach and
+descend offsets, and the score threshold where there is one: a learned segmenter's checkpoints are
+calibrated (softmax = probability), so it searches a softmax probability threshold; the oracle (the
+ground truth, score 1 everywhere) has no threshold to search.
+
+Held-out check (``holdout_seed``): the chosen parameters and the defaults (the base parameters, which
+are the cell's defaults unless given) run on another protocol seed's scenes (``OUT/holdout/seed_K``),
+so the reported A_G / FPR are not the ones the choice was made on.
 """
 
 from __future__ import annotations
@@ -27,44 +41,59 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import warnings
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from drake_systems.trials.batch import run_batch
 from drake_systems.trials.executors import make_executor
-from drake_systems.trials.metrics import segmenter_summary
+from drake_systems.trials.metrics import paired_comparison, segmenter_summary
 from drake_systems.trials.protocol import build_protocol
 from drake_systems.trials.runner import TrialRunner
 from wastegan.atomic import save_figure, write_json
 from wastegan.grasp.params import GraspParams
+from wastegan.locking import folder_lock
 
-# name -> (low, high, log scale). threshold depends on the score type (a probability or a logit).
+# name -> (low, high, log scale): the fields every segmenter searches.
 SEARCH_SPACE: dict[str, tuple[float, float, bool]] = {
     "cup_radius_m": (0.008, 0.03, False),
     "min_area_px": (10, 400, True),
     "approach_offset_m": (0.03, 0.15, False),
     "descend_offset_m": (0.0, 0.03, False),
 }
-THRESHOLD_RANGE = {"softmax": (0.3, 0.95), "logit": (0.0, 8.0)}
+# A learned segmenter's softmax is calibrated (a probability): its threshold is searched in this range.
+SOFTMAX_THRESHOLD = (0.3, 0.99)
 STUDY_NAME = "grasp_params"
+DIRECTIONS = ("maximize", "minimize")  # A_G, FPR
+INCOMPLETE = "fail"  # unfinished runs count against the parameters that produced them
+DEFAULT_STARTUP_TRIALS = 8  # random proposals before TPE models the front
+FORMAT = 2  # of the study's setup record; studies of the single-objective version are refused
 
 log = logging.getLogger(__name__)
 
 
-def suggest_params(trial, base: GraspParams) -> GraspParams:
-    """Draw one ``GraspParams`` from the search space (fields outside it keep ``base``'s values)."""
+def search_space(segmenter: str) -> dict[str, tuple[float, float, bool]]:
+    """The searched fields for ``segmenter`` ("oracle" or a checkpoint): the common ones, plus a softmax
+    probability threshold for a learned segmenter (the oracle's score is 1 everywhere)."""
+    space = dict(SEARCH_SPACE)
+    if segmenter != "oracle":
+        space["threshold"] = (*SOFTMAX_THRESHOLD, False)
+    return space
+
+
+def suggest_params(trial, base: GraspParams, space: dict[str, tuple[float, float, bool]]) -> GraspParams:
+    """Draw one ``GraspParams`` from ``space`` (fields outside it keep ``base``'s values)."""
     changes: dict[str, Any] = {}
-    for name, (low, high, log_scale) in SEARCH_SPACE.items():
+    for name, (low, high, log_scale) in space.items():
         if isinstance(getattr(base, name), int):
             changes[name] = trial.suggest_int(name, int(low), int(high), log=log_scale)
         else:
             changes[name] = trial.suggest_float(name, low, high, log=log_scale)
-    score_type = trial.suggest_categorical("score_type", list(THRESHOLD_RANGE))
-    low, high = THRESHOLD_RANGE[score_type]
-    changes["score_type"] = score_type
-    changes["threshold"] = trial.suggest_float(f"threshold_{score_type}", low, high)
+    if "threshold" in space:
+        changes["score_type"] = "softmax"  # the range is a probability
     return base.replace(**changes)
 
 
@@ -79,6 +108,107 @@ def default_runner_factory(segmenter: str, cell_config: str | None) -> Callable[
         return CellTrialRunner(segmenter=segmenter, cell_config=cell_config, grasp_params=params.to_dict())
 
     return factory
+
+
+def make_sampler(seed: int, n_startup_trials: int = DEFAULT_STARTUP_TRIALS):
+    """The study's sampler: ``SlotSeededTPE`` (defined lazily: Optuna is imported on first use)."""
+    import optuna
+
+    class SlotSeededTPE(optuna.samplers.BaseSampler):
+        """TPE whose random state for a trial is seeded by (seed, completed trials when it was asked).
+
+        TPE's proposal is a function of its random state and the completed trials; fixing the state per
+        slot makes the k-th proposal a function of the seed and the first k results, however many times
+        the study was stopped and resumed (a fresh ``TPESampler(seed=...)`` per process would replay its
+        first proposals after every resume). Trials run one after the other (one process per study).
+        """
+
+        def __init__(self) -> None:
+            self.seed = seed
+            self.n_startup_trials = n_startup_trials
+            self._by_trial: dict[int, tuple[int, Any]] = {}
+
+        def _tpe(self, study, trial):
+            if trial.number not in self._by_trial:
+                slot = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+                state = int(np.random.SeedSequence([self.seed, slot]).generate_state(1)[0])
+                tpe = optuna.samplers.TPESampler(seed=state, n_startup_trials=self.n_startup_trials)
+                self._by_trial[trial.number] = (slot, tpe)
+            return self._by_trial[trial.number][1]
+
+        def slot(self, trial_number: int) -> int | None:
+            entry = self._by_trial.get(trial_number)
+            return None if entry is None else entry[0]
+
+        def before_trial(self, study, trial) -> None:
+            self._tpe(study, trial).before_trial(study, trial)
+
+        def infer_relative_search_space(self, study, trial):
+            return self._tpe(study, trial).infer_relative_search_space(study, trial)
+
+        def sample_relative(self, study, trial, search_space):
+            return self._tpe(study, trial).sample_relative(study, trial, search_space)
+
+        def sample_independent(self, study, trial, param_name, param_distribution):
+            return self._tpe(study, trial).sample_independent(study, trial, param_name, param_distribution)
+
+        def after_trial(self, study, trial, state, values) -> None:
+            self._tpe(study, trial).after_trial(study, trial, state, values)
+            self._by_trial.pop(trial.number, None)
+
+    return SlotSeededTPE()
+
+
+def _run_outcome(row: dict[str, Any]) -> dict[str, Any]:
+    grasp = row.get("grasp") or {}
+    return {
+        "run_id": row["run_id"],
+        "paper_only": row["paper_only"],
+        "contaminant_class": row["contaminant_class"],
+        "status": row["status"],
+        "recognized": row.get("recognized"),
+        "grasp_success": row.get("grasp_success"),
+        "picked": row.get("picked"),
+        "predicted_class": row.get("predicted_class"),
+        "score": grasp.get("score"),
+        "failure_reason": row.get("failure_reason"),
+    }
+
+
+def _open_study(storage_url: str, seed: int, n_startup_trials: int):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(study_name=STUDY_NAME, storage=storage_url, directions=list(DIRECTIONS),
+                                sampler=make_sampler(seed, n_startup_trials), load_if_exists=True)
+    if [d.name.lower() for d in study.directions] != list(DIRECTIONS):
+        raise ValueError(f"{storage_url}: study {STUDY_NAME!r} is a single-objective study of an older version; "
+                         "use another --out (or --storage) for the A_G/FPR study")
+    return study
+
+
+def _check_setup(study, storage_url: str, setup: dict[str, Any]) -> None:
+    """A resumed study must keep measuring the same thing, or its trials would not be comparable."""
+    for key, value in setup.items():
+        previous = study.user_attrs.get(key, value)
+        if previous != value:
+            raise ValueError(
+                f"{storage_url}: study {STUDY_NAME!r} was run with {key}={previous!r}, not {value!r}; "
+                "use another --out (or --storage) for a different setup")
+    for key, value in setup.items():
+        if key not in study.user_attrs:
+            study.set_user_attr(key, value)
+
+
+def fail_interrupted_trials(study) -> list[int]:
+    """Mark the trials a killed process left RUNNING as FAIL (their slots are proposed again)."""
+    from optuna.trial import TrialState
+
+    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    for t in stale:
+        study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
+        study._storage.set_trial_state_values(t._trial_id, state=TrialState.FAIL)
+    return [t.number for t in stale]
 
 
 def tune(
@@ -98,133 +228,209 @@ def tune(
     storage: str | None = None,
     runner_factory: Callable[[GraspParams], TrialRunner] | None = None,
     progress: bool = True,
+    n_startup_trials: int = DEFAULT_STARTUP_TRIALS,
+    holdout_seed: int | None = None,
+    holdout_runs: int | None = None,
+    holdout_paper_only_runs: int | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the study until it holds ``n_trials`` completed trials; write best params.
+    """Run (or resume) the study until it holds ``n_trials`` completed trials; pick the operating point for
+    ``max_fpr``; optionally check it on held-out scenes.
 
-    Writes OUT/study.db (unless ``storage`` names another Optuna storage URL), OUT/best_params.yaml,
-    OUT/tune_summary.json and OUT/tradeoff.png; returns the summary. ``runner_factory`` maps a
-    ``GraspParams`` to a trial runner (default: the sorting cell with ``segmenter``).
+    Writes OUT/study.db (unless ``storage`` names another Optuna storage URL), OUT/tradeoff.png,
+    OUT/tune_summary.json and, when a trial meets ``max_fpr``, OUT/best_params.yaml; returns the summary.
+    ``runner_factory`` maps a ``GraspParams`` to a trial runner (default: the sorting cell with
+    ``segmenter``; its checkpoint is loaded here first, so a bad file fails before anything is written).
+    Raises ``BatchFailed`` when a trial's batch ran nothing to its end (the study stops; that trial is
+    failed and its slot runs again next time).
     """
-    import optuna
-    from optuna.exceptions import ExperimentalWarning
-    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
-    from optuna.study import MaxTrialsCallback
-    from optuna.trial import TrialState
-
     if not isinstance(n_trials, int) or n_trials < 1:
         raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
     if not 0.0 <= max_fpr <= 1.0:
         raise ValueError(f"max_fpr must be in [0, 1], got {max_fpr!r}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    base = base_params or GraspParams()
-    factory = runner_factory or default_runner_factory(segmenter, cell_config)
+    if runs_per_trial < 1 or paper_only_runs < 1:
+        raise ValueError(f"a tuning trial needs contaminant runs (for A_G) and paper-only runs (for FPR); got "
+                         f"runs_per_trial={runs_per_trial}, paper_only_runs={paper_only_runs}")
+    if holdout_seed is not None and holdout_seed == seed:
+        raise ValueError(f"the held-out protocol seed must differ from the tuning seed ({seed}): held-out scenes "
+                         "are the ones the parameters were not chosen on")
     protocol = build_protocol(runs_per_trial, paper_only_runs, seed)
+    holdout_protocol = None
+    if holdout_seed is not None:
+        holdout_protocol = build_protocol(runs_per_trial if holdout_runs is None else holdout_runs,
+                                          paper_only_runs if holdout_paper_only_runs is None
+                                          else holdout_paper_only_runs, holdout_seed)
+    base = base_params or _cell_default_params(cell_config)
+    if runner_factory is None:
+        from drake_systems.trials.cell_runner import CellTrialRunner
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExperimentalWarning)  # heartbeats are marked experimental
-        storage_obj = RDBStorage(
-            storage or f"sqlite:///{(out / 'study.db').resolve()}",
-            heartbeat_interval=60,
-            grace_period=180,
-            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1),
-        )
-    study = optuna.create_study(
-        study_name=STUDY_NAME,
-        storage=storage_obj,
-        direction="maximize",
-        sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=8),
-        load_if_exists=True,
-    )
-    # A resumed study must keep measuring the same thing, or its trials would not be comparable.
-    setup = {
-        "segmenter": segmenter,
-        "cell_config": cell_config,
-        "max_fpr": max_fpr,
-        "protocol": {"runs": runs_per_trial, "paper_only_runs": paper_only_runs, "seed": seed},
-        "base_params": base.to_dict(),
-    }
-    for key, value in setup.items():
-        previous = study.user_attrs.get(key, value)
-        if previous != value:
-            raise ValueError(
-                f"{storage_obj.url}: study {STUDY_NAME!r} was run with {key}={previous!r}, not {value!r}; "
-                "use another --out (or --storage) for a different setup"
-            )
-        study.set_user_attr(key, value)
+        # Every trial's runner differs only in its grasp params: validate once, here, before writing.
+        CellTrialRunner(segmenter=segmenter, cell_config=cell_config, grasp_params=base.to_dict()).validate()
+        factory = default_runner_factory(segmenter, cell_config)
+    else:
+        factory = runner_factory
+    space = search_space(segmenter)
 
-    with make_executor(executor, workers=workers, time_budget_s=time_budget_s, address=address) as ex:
+    out = Path(out)
+    with folder_lock(out):
+        storage_url = storage or f"sqlite:///{(out / 'study.db').resolve()}"
+        study = _open_study(storage_url, seed, n_startup_trials)
+        _check_setup(study, storage_url, {
+            "format": FORMAT,
+            "segmenter": segmenter,
+            "segmenter_sha256": _file_digest(segmenter),
+            "cell_config": cell_config,
+            "cell_config_sha256": _file_digest(cell_config),
+            "protocol": {"runs": runs_per_trial, "paper_only_runs": paper_only_runs, "seed": seed},
+            "base_params": base.to_dict(),
+            "search_space": {k: list(v) for k, v in space.items()},
+            "sampler": {"name": "SlotSeededTPE", "seed": seed, "n_startup_trials": n_startup_trials},
+            "incomplete": INCOMPLETE,
+        })
+        interrupted = fail_interrupted_trials(study)
+        if interrupted:
+            log.warning("trial(s) %s were interrupted (left running by a stopped process); their slots run again",
+                        interrupted)
+        simulated = _optimize(study, n_trials, out, protocol, base, space, factory, seed, progress,
+                              dict(kind=executor, workers=workers, time_budget_s=time_budget_s, address=address))
+        summary = write_tuning_outputs(study, out, max_fpr)
+        summary["simulated_trials"] = simulated
+        if holdout_protocol is not None:
+            summary["holdout"] = holdout_check(summary, base, factory, holdout_protocol, holdout_seed, out, progress,
+                                               dict(kind=executor, workers=workers, time_budget_s=time_budget_s,
+                                                    address=address))
+            tradeoff_plot(summary, out / "tradeoff.png")
+            write_json(out / "tune_summary.json", summary)
+    return summary
 
-        def objective(trial) -> float:
-            params = suggest_params(trial, base)
+
+def _cell_default_params(cell_config: str | None) -> GraspParams:
+    """The parameters a cell uses untuned: its default, sized to its suction cup."""
+    from drake_systems.cell_config import SortingCellConfig
+
+    config = SortingCellConfig.from_yaml(cell_config) if cell_config else SortingCellConfig()
+    return config.default_grasp_params()
+
+
+def _file_digest(path: str | None) -> str | None:
+    if path is None or path == "oracle" or not Path(path).is_file():
+        return None
+    from wastegan.hashing import file_sha256
+
+    return file_sha256(path)
+
+
+def _optimize(study, n_trials: int, out: Path, protocol, base: GraspParams, space, factory, seed: int,
+              progress: bool, executor_args: dict[str, Any]) -> int:
+    """Run trials until the study holds ``n_trials`` completed ones; returns how many were run now."""
+    from optuna.trial import TrialState
+
+    def complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+
+    if complete() >= n_trials:
+        return 0  # the stored trials answer: no executor, no simulation
+    ran = 0
+    with make_executor(executor_args.pop("kind"), **executor_args) as ex:
+
+        def objective(trial) -> tuple[float, float]:
+            trial.set_user_attr("slot", study.sampler.slot(trial.number))
+            params = suggest_params(trial, base, space)
             batch_dir = out / "batches" / params_hash(params)
-            rows = run_batch({"tuned": factory(params)}, protocol, batch_dir, ex, seed=seed,
-                             thumbnails=False, progress=progress)
-            s = segmenter_summary(rows)
-            a_g = s["a_g"]["value"] or 0.0
-            fpr = s["fpr"]["value"] or 0.0
             trial.set_user_attr("grasp_params", params.to_dict())
             trial.set_user_attr("batch", str(batch_dir.relative_to(out)))
+            started = time.monotonic()
+            rows = run_batch({"tuned": factory(params)}, protocol, batch_dir, ex, seed=seed, thumbnails=False,
+                             progress=progress, validate=False)
+            s = segmenter_summary(rows, incomplete=INCOMPLETE)
             for key in ("a_c", "a_g", "fpr"):
                 trial.set_user_attr(key, s[key])
             trial.set_user_attr("n_error", s["n_error"])
             trial.set_user_attr("n_timeout", s["n_timeout"])
-            trial.set_constraint("fpr", fpr - max_fpr)
-            return a_g
+            trial.set_user_attr("runs", [_run_outcome(r) for r in rows])
+            trial.set_user_attr("wall_s", time.monotonic() - started)
+            return s["a_g"]["value"], s["fpr"]["value"]
 
-        done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-        if done < n_trials:
-            optuna.logging.set_verbosity(optuna.logging.WARNING)
-            study.optimize(
-                objective,
-                n_trials=n_trials - done,
-                callbacks=[MaxTrialsCallback(n_trials, states=(TrialState.COMPLETE,))],
-                catch=(),
-            )
-    return write_tuning_outputs(study, out, max_fpr)
+        while complete() < n_trials:
+            study.optimize(objective, n_trials=1, catch=())
+            ran += 1
+    return ran
 
 
-def _trial_rows(study) -> list[dict[str, Any]]:
+def trial_rows(study) -> list[dict[str, Any]]:
+    """The completed trials, in order: number, A_G, FPR, A_C (values), intervals, params, runs."""
     from optuna.trial import TrialState
 
     rows = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        rows.append(
-            {
-                "number": t.number,
-                "a_g": t.value,
-                "fpr": t.user_attrs["fpr"]["value"],
-                "a_c": t.user_attrs["a_c"]["value"],
-                "feasible": all(v <= 0 for v in t.constraints.values()),
-                "grasp_params": t.user_attrs["grasp_params"],
-                "batch": t.user_attrs["batch"],
-            }
-        )
+        a = t.user_attrs
+        rows.append({
+            "number": t.number,
+            "slot": a.get("slot"),
+            "a_g": t.values[0],
+            "fpr": t.values[1],
+            "a_c": a["a_c"]["value"],
+            "rates": {key: a[key] for key in ("a_c", "a_g", "fpr")},
+            "n_error": a.get("n_error", 0),
+            "n_timeout": a.get("n_timeout", 0),
+            "params": dict(t.params),
+            "grasp_params": a["grasp_params"],
+            "batch": a["batch"],
+            "runs": a.get("runs", []),
+        })
     return rows
 
 
+def pareto_front(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Trials no other trial dominates (A_G at least as high and FPR at least as low, one strictly),
+    sorted by FPR; of equal points the earliest trial stands for them."""
+    front = []
+    for r in rows:
+        dominated = any(o["a_g"] >= r["a_g"] and o["fpr"] <= r["fpr"] and (o["a_g"] > r["a_g"] or o["fpr"] < r["fpr"])
+                        for o in rows)
+        duplicate = any((o["a_g"], o["fpr"]) == (r["a_g"], r["fpr"]) for o in front)
+        if not dominated and not duplicate:
+            front.append(r)
+    return sorted(front, key=lambda r: (r["fpr"], -r["a_g"]))
+
+
+def choose(rows: list[dict[str, Any]], max_fpr: float) -> dict[str, Any] | None:
+    """The highest A_G with FPR <= max_fpr (ties: lower FPR, higher A_C, earlier trial); None if none."""
+    feasible = [r for r in rows if r["fpr"] <= max_fpr + 1e-12]
+    if not feasible:
+        return None
+    return min(feasible, key=lambda r: (-r["a_g"], r["fpr"], -(r["a_c"] or 0.0), r["number"]))
+
+
 def write_tuning_outputs(study, out: Path, max_fpr: float) -> dict[str, Any]:
-    rows = _trial_rows(study)
+    """tune_summary.json, tradeoff.png and (when a trial meets ``max_fpr``) best_params.yaml, from the
+    stored trials alone."""
+    rows = trial_rows(study)
     if not rows:
         raise ValueError(f"{out}: the study has no completed trial yet")
-    feasible = [r for r in rows if r["feasible"]]
-    if feasible:
-        best_number = study.best_trial.number  # Optuna: highest A_G among feasible trials
-        best = next(r for r in rows if r["number"] == best_number)
+    best = choose(rows, max_fpr)
+    front = pareto_front(rows)
+    best_file = out / "best_params.yaml"
+    if best is not None:
+        GraspParams(**_as_params(best["grasp_params"])).to_yaml(best_file)
     else:
-        best = min(rows, key=lambda r: ((r["fpr"] if r["fpr"] is not None else 1.0), -(r["a_g"] or 0.0)))
-        log.warning("no trial met FPR <= %s; best_params.yaml holds the lowest-FPR trial", max_fpr)
-    GraspParams(**_as_params(best["grasp_params"])).to_yaml(out / "best_params.yaml")
-    tradeoff_plot(rows, best, max_fpr, out / "tradeoff.png")
+        # A file left by a query with another max_fpr would pass for this one's answer.
+        best_file.unlink(missing_ok=True)
+        lowest = min(r["fpr"] for r in rows)
+        log.warning("no trial met FPR <= %s (lowest FPR %.3f); best_params.yaml not written", max_fpr, lowest)
     summary = {
-        "objective": "maximise A_G subject to FPR <= max_fpr",
+        "objective": "A_G / FPR front (maximise A_G, minimise FPR); operating point: highest A_G with FPR <= max_fpr",
+        "incomplete_runs": "counted as failures (contaminant not sorted, paper-only run picked)",
         "max_fpr": max_fpr,
         "n_trials": len(rows),
-        "best": {**best, "feasible": best["feasible"]},
-        "best_params": "best_params.yaml",
+        "feasible": best is not None,
+        "best": best,
+        "best_params": best_file.name if best is not None else None,
+        "front": [r["number"] for r in front],
+        "lowest_fpr": min(rows, key=lambda r: (r["fpr"], -r["a_g"], r["number"])),
         "tradeoff": "tradeoff.png",
         "trials": rows,
     }
+    tradeoff_plot(summary, out / "tradeoff.png")
     write_json(out / "tune_summary.json", summary)
     return summary
 
@@ -236,24 +442,75 @@ def _as_params(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def tradeoff_plot(rows: list[dict[str, Any]], best: dict[str, Any], max_fpr: float, path: Path) -> None:
-    """A_G against FPR for every completed trial; the FPR limit and the chosen trial marked."""
+def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol, holdout_seed: int, out: Path,
+                  progress: bool, executor_args: dict[str, Any]) -> dict[str, Any]:
+    """The chosen parameters and the defaults on the held-out protocol seed (a resumable batch)."""
+    runners = {"default": factory(base)}
+    chosen = None
+    if summary["best"] is not None:
+        chosen = GraspParams(**_as_params(summary["best"]["grasp_params"]))
+        runners[f"tuned_{params_hash(chosen)}"] = factory(chosen)
+    batch_dir = out / "holdout" / f"seed_{holdout_seed}"
+    with make_executor(executor_args.pop("kind"), **executor_args) as ex:
+        rows = run_batch(runners, protocol, batch_dir, ex, seed=holdout_seed, thumbnails=False, progress=progress,
+                         validate=False)
+    by_name = {name: [r for r in rows if r["segmenter"] == name] for name in runners}
+    result: dict[str, Any] = {
+        "seed": holdout_seed,
+        "runs": sum(1 for r in protocol if not r.paper_only),
+        "paper_only_runs": sum(1 for r in protocol if r.paper_only),
+        "batch": str(batch_dir.relative_to(out)),
+        "incomplete_runs": INCOMPLETE,
+        "default": _holdout_entry(by_name["default"], base),
+        "tuned": None,
+    }
+    if chosen is not None:
+        tuned_rows = by_name[f"tuned_{params_hash(chosen)}"]
+        result["tuned"] = {**_holdout_entry(tuned_rows, chosen), "trial": summary["best"]["number"]}
+        result["tuned_vs_default"] = {m: paired_comparison(tuned_rows, by_name["default"], m, INCOMPLETE)
+                                      for m in ("a_g", "fpr")}
+    return result
+
+
+def _holdout_entry(rows: list[dict[str, Any]], params: GraspParams) -> dict[str, Any]:
+    s = segmenter_summary(rows, incomplete=INCOMPLETE)
+    return {"a_c": s["a_c"], "a_g": s["a_g"], "fpr": s["fpr"], "n_error": s["n_error"], "n_timeout": s["n_timeout"],
+            "grasp_params": params.to_dict()}
+
+
+def tradeoff_plot(summary: dict[str, Any], path: Path) -> None:
+    """A_G against FPR for every completed trial: the Pareto front, the FPR limit, the chosen trial and,
+    when measured, the chosen and default parameters on the held-out scenes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 4))
-    for feasible, colour, label in ((True, "tab:blue", "feasible"), (False, "tab:gray", "FPR above limit")):
-        pts = [(r["fpr"] or 0.0, r["a_g"] or 0.0) for r in rows if r["feasible"] == feasible]
-        if pts:
-            ax.scatter(*zip(*pts, strict=True), c=colour, label=label, alpha=0.8)
-    ax.scatter([best["fpr"] or 0.0], [best["a_g"] or 0.0], marker="*", s=250, c="tab:red", label="chosen")
+    rows, best, max_fpr = summary["trials"], summary["best"], summary["max_fpr"]
+    front_ids = set(summary["front"])
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    others = [(r["fpr"], r["a_g"]) for r in rows if r["number"] not in front_ids]
+    if others:
+        ax.scatter(*zip(*others, strict=True), c="tab:gray", alpha=0.6, label="trial")
+    front = sorted((r["fpr"], r["a_g"]) for r in rows if r["number"] in front_ids)
+    ax.plot(*zip(*front, strict=True), "o-", c="tab:blue", drawstyle="steps-post", label="Pareto front")
+    if best is not None:
+        ax.scatter([best["fpr"]], [best["a_g"]], marker="*", s=260, c="tab:red", zorder=5,
+                   label=f"chosen: trial #{best['number']}")
     ax.axvline(max_fpr, ls="--", c="k", lw=1, label=f"max FPR {max_fpr:g}")
+    holdout = summary.get("holdout")
+    if holdout:
+        for key, marker, colour, label in (("tuned", "D", "tab:red", "chosen, held-out"),
+                                           ("default", "s", "k", "defaults, held-out")):
+            entry = holdout.get(key)
+            if entry and entry["a_g"]["value"] is not None and entry["fpr"]["value"] is not None:
+                ax.scatter([entry["fpr"]["value"]], [entry["a_g"]["value"]], marker=marker, s=70, facecolors="none",
+                           edgecolors=colour, linewidths=1.8, zorder=6, label=f"{label} (seed {holdout['seed']})")
     ax.set_xlabel("FPR (paper-only runs with a pick)")
     ax.set_ylabel("A_G (contaminant in the bin)")
+    ax.set_title(f"{len(rows)} trials; unfinished runs count as failures", fontsize=9)
     ax.set_xlim(-0.05, 1.05)
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right")
     save_figure(fig, path)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wastegan.data.layout import SPLITS, DatasetError, list_frames, read_depth, read_image, read_mask
+from wastegan.data.layout import SPLITS, DatasetError, list_frames, read_depth, read_image, read_mask, read_meta
 
 
 @dataclasses.dataclass
@@ -30,6 +30,7 @@ def check_dataset(root: str | os.PathLike, splits: tuple[str, ...] | None = None
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"{root}: dataset folder not found")
+    read_meta(root)  # absent is fine (ZeroWaste-f has none); present, it must be a JSON object
     if splits is None:
         splits = tuple(s for s in SPLITS if (root / s).is_dir())
         if not splits:

@@ -173,9 +173,12 @@ def read_meta(root: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DatasetError(f"{path}: not valid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{path}: expected a JSON object (classes, camera, ...), got a {type(meta).__name__}")
+    return meta
 
 
 def write_meta(root: str | os.PathLike, meta: dict[str, Any]) -> None:

@@ -242,6 +242,9 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         _load_init(model, Path(init_from), cfg)
     stride = output_stride(model)
     n = len(data.dataset)
+    if n < 2:  # BatchNorm in training mode needs batches of two samples at least
+        raise ValueError(f"{real / 'train'}: {n} training sample(s); a segmenter needs at least 2 "
+                         f"(add frames, or crops_per_frame > 1 in the preset)")
     batch_size = min(cfg.batch_size, n)
     # A final batch of one sample breaks BatchNorm in training mode; drop it only in that case.
     drop_last = n % batch_size == 1 and n > 1
