@@ -46,10 +46,21 @@ from drake_systems.scene import (
     sample_scene,
     settle,
 )
-from wastegan.atomic import write_json
+from wastegan.atomic import remove_stale_temps, write_json
 from wastegan.classes import CLASS_NAMES, IGNORE_INDEX
 from wastegan.config import to_dict
-from wastegan.data.layout import SPLITS, frame_is_complete, read_meta, split_dir, write_frame, write_meta
+from wastegan.data.layout import (
+    DEPTH_DIR,
+    IMAGE_DIR,
+    MASK_DIR,
+    SPLITS,
+    frame_is_complete,
+    read_meta,
+    split_dir,
+    write_frame,
+    write_meta,
+)
+from wastegan.locking import folder_lock
 
 META_FORMAT = 1
 # Bumped whenever the same scene renders to other pixels. 2: camera headlight is a point light
@@ -158,7 +169,10 @@ def _merge_meta(root: Path, meta: dict, split: str, renders: bool = True) -> dic
 
 def render_dataset(domain: str, split: str, n: int, seed: int, out: str | os.PathLike, width: int = 640,
                    height: int = 480, cache: MeshCache | None = None, progress: bool = True) -> dict:
-    """Render ``n`` frames of ``domain`` into ``out/split`` (resuming); see the module docstring."""
+    """Render ``n`` frames of ``domain`` into ``out/split`` (resuming); see the module docstring.
+
+    ``out`` is locked while it renders (``wastegan.locking``: a second render into it is refused), and
+    the temporary files a killed render left there are removed first."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
     if n < 1:
@@ -167,7 +181,14 @@ def render_dataset(domain: str, split: str, n: int, seed: int, out: str | os.Pat
         raise ValueError(f"image size must be at least 16x16 pixels, got {width}x{height}")
     preset = load_preset(domain)
     root = Path(out)
-    cache = cache or MeshCache()
+    with folder_lock(root):  # one writer per dataset; so a killed run's temporary files can go
+        for folder in (root, *(split_dir(root, split) / sub for sub in (IMAGE_DIR, MASK_DIR, DEPTH_DIR, "scenes"))):
+            remove_stale_temps(folder)
+        return _render_locked(preset, split, n, seed, root, width, height, cache or MeshCache(), progress)
+
+
+def _render_locked(preset: DomainPreset, split: str, n: int, seed: int, root: Path, width: int, height: int,
+                   cache: MeshCache, progress: bool) -> dict:
     missing = [i for i in range(n) if not frame_is_complete(root, split, frame_name(i), with_depth=True)]
     meta = _merge_meta(root, build_meta(preset, split, seed, n, width, height), split, renders=bool(missing))
     root.mkdir(parents=True, exist_ok=True)

@@ -189,3 +189,18 @@ def test_a_script_without_the_main_guard_fails_loudly_and_says_why(tmp_path):
     assert proc.returncode != 0
     assert "BatchFailed" in proc.stderr and "ran to its end" in proc.stderr
     assert 'if __name__ == "__main__":' in proc.stderr and "spawn" in proc.stderr
+
+
+def test_timed_out_trials_are_retried_on_resume_unless_told_not_to(tmp_path):
+    protocol = build_protocol(2, 0)
+    hanging = StandInRunner(hang_runs=("c001",))  # describe() does not name the hanging runs
+    with LocalExecutor(workers=1, time_budget_s=1.0, build_budget_s=20) as executor:
+        for out in (tmp_path / "retry", tmp_path / "keep"):
+            rows = run_batch({"a": hanging}, protocol, out, executor, progress=False)
+            assert [r["status"] for r in rows] == ["ok", "timeout"]
+        # e.g. a larger --time-budget next time: the timed-out trial runs again and its new row is the result
+        rows = run_batch({"a": StandInRunner()}, protocol, tmp_path / "retry", executor, progress=False)
+        assert [r["status"] for r in rows] == ["ok", "ok"] and len(read_rows(tmp_path / "retry")) == 3
+        rows = run_batch({"a": StandInRunner()}, protocol, tmp_path / "keep", executor, progress=False,
+                         retry_timeouts=False)
+        assert [r["status"] for r in rows] == ["ok", "timeout"] and len(read_rows(tmp_path / "keep")) == 2
