@@ -203,7 +203,8 @@ def _rate(rate: dict | None) -> str:
 def tune_report(summary: dict) -> str:
     """The front, the chosen point and the held-out check as Markdown."""
     lines = [f"Pareto front of {summary['n_trials']} trials (A_G up, FPR down; unfinished runs count as failures):",
-             "", "| trial | A_G | FPR | A_C | threshold | cup radius (m) | min area (px) |", "|---|---|---|---|---|---|---|"]
+             "", "| trial | A_G | FPR | A_C | threshold | cup radius (m) | min area (px) |",
+             "|---|---|---|---|---|---|---|"]
     by_number = {r["number"]: r for r in summary["trials"]}
     for number in summary["front"]:
         r = by_number[number]
