@@ -210,7 +210,7 @@ def tune_report(summary: dict) -> str:
         r = by_number[number]
         g = r["grasp_params"]
         mark = " *" if summary["best"] is not None and number == summary["best"]["number"] else ""
-        lines.append(f"| #{number}{mark} | {r['a_g']:.3f} | {r['fpr']:.3f} | {r['a_c']:.3f} | {g['threshold']:.3f} "
+        lines.append(f"| #{number}{mark} | {r['a_g']:.3f} | {r['fpr']:.3f} | {r['a_c']:.3f} | {g['threshold']:.4f} "
                      f"| {g['cup_radius_m']:.4f} | {g['min_area_px']} |")
     best = summary["best"]
     lines.append("")

@@ -28,8 +28,11 @@ keeps the runs it finished, so only the rest are simulated.
 
 Search space (``search_space``): cup radius, minimum component area, the planner's approach and
 descend offsets, and the score threshold where there is one: a learned segmenter's checkpoints are
-calibrated (softmax = probability), so it searches a softmax probability threshold; the oracle (the
-ground truth, score 1 everywhere) has no threshold to search.
+calibrated (softmax = probability), so it searches a softmax probability threshold in [0.3, 0.9999],
+log-uniform in 1 - threshold (Optuna parameter ``threshold_complement``): out of its training domain
+a segmenter is often confidently wrong (paper scored 0.9997 as a contaminant), and what separates
+its picks then is the number of nines; the oracle (the ground truth, score 1 everywhere) has no
+threshold to search.
 
 Held-out check (``holdout_seed``): the chosen parameters and the defaults (the base parameters, which
 are the cell's defaults unless given) run on another protocol seed's scenes (``OUT/holdout/seed_K``),
@@ -64,8 +67,9 @@ SEARCH_SPACE: dict[str, tuple[float, float, bool]] = {
     "approach_offset_m": (0.03, 0.15, False),
     "descend_offset_m": (0.0, 0.03, False),
 }
-# A learned segmenter's softmax is calibrated (a probability): its threshold is searched in this range.
-SOFTMAX_THRESHOLD = (0.3, 0.99)
+# A learned segmenter's softmax is calibrated (a probability): its threshold is searched in this range,
+# log-uniformly in 1 - threshold (as many proposals in 0.99..0.999 as in 0.9..0.99).
+SOFTMAX_THRESHOLD = (0.3, 0.9999)
 STUDY_NAME = "grasp_params"
 DIRECTIONS = ("maximize", "minimize")  # A_G, FPR
 INCOMPLETE = "fail"  # unfinished runs count against the parameters that produced them
@@ -80,7 +84,7 @@ def search_space(segmenter: str) -> dict[str, tuple[float, float, bool]]:
     probability threshold for a learned segmenter (the oracle's score is 1 everywhere)."""
     space = dict(SEARCH_SPACE)
     if segmenter != "oracle":
-        space["threshold"] = (*SOFTMAX_THRESHOLD, False)
+        space["threshold"] = (*SOFTMAX_THRESHOLD, True)  # log scale in 1 - threshold
     return space
 
 
@@ -88,12 +92,14 @@ def suggest_params(trial, base: GraspParams, space: dict[str, tuple[float, float
     """Draw one ``GraspParams`` from ``space`` (fields outside it keep ``base``'s values)."""
     changes: dict[str, Any] = {}
     for name, (low, high, log_scale) in space.items():
-        if isinstance(getattr(base, name), int):
+        if name == "threshold":  # a probability: drawn as its complement, 1 - threshold
+            complement = trial.suggest_float("threshold_complement", 1.0 - high, 1.0 - low, log=log_scale)
+            changes["threshold"] = 1.0 - complement
+            changes["score_type"] = "softmax"
+        elif isinstance(getattr(base, name), int):
             changes[name] = trial.suggest_int(name, int(low), int(high), log=log_scale)
         else:
             changes[name] = trial.suggest_float(name, low, high, log=log_scale)
-    if "threshold" in space:
-        changes["score_type"] = "softmax"  # the range is a probability
     return base.replace(**changes)
 
 
