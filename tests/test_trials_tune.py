@@ -54,7 +54,8 @@ def test_the_study_stores_the_front_and_answers_any_max_fpr_without_simulating(r
     for t in trials:  # per-run outcomes and scores are stored with every trial
         assert len(t["runs"]) == 5 and {r["run_id"] for r in t["runs"]} == {"c000", "c001", "c002", "p000", "p001"}
         assert t["rates"]["fpr"]["n"] == 2 and t["rates"]["a_g"]["n"] == 3
-        assert 0.3 - 1e-9 <= t["grasp_params"]["threshold"] <= 0.9999 + 1e-9 and t["grasp_params"]["score_type"] == "softmax"
+        threshold = t["grasp_params"]["threshold"]
+        assert 0.3 - 1e-9 <= threshold <= 0.9999 + 1e-9 and t["grasp_params"]["score_type"] == "softmax"
     front = [t for t in trials if t["number"] in summary["front"]]
     for t in trials:  # nothing off the front dominates a front point
         for f in front:
