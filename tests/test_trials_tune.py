@@ -207,6 +207,11 @@ def test_holdout_check_runs_the_chosen_and_default_params_on_other_scenes(refere
     assert holdout["tuned"]["grasp_params"] == summary["best"]["grasp_params"]
     for key in ("tuned", "default"):
         assert holdout[key]["a_g"]["n"] == 2 and holdout[key]["fpr"]["n"] == 1
+    assert holdout["simulated_runs"] == 6
+    again = tune("standin", tmp_path / "h", n_trials=2, max_fpr=1.0, runner_factory=standin_factory,
+                 holdout_seed=3, holdout_runs=2, holdout_paper_only_runs=1, **TOY)
+    assert again["simulated_trials"] == 0 and again["holdout"]["simulated_runs"] == 0  # all recorded
+    assert again["holdout"]["tuned"] == holdout["tuned"]
     held_seeds = {r.scene_seed for r in build_protocol(2, 1, 3)}
     tuned_seeds = {r.scene_seed for r in build_protocol(3, 2, 0)}
     assert not held_seeds & tuned_seeds

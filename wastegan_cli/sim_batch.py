@@ -180,7 +180,7 @@ def tune_command(
     except BatchFailed as err:
         fail(f"{err}\nThe study stopped; running the command again runs this trial again.", code=1)
     print(tune_report(summary))
-    if summary["simulated_trials"] == 0:
+    if summary["simulated_trials"] == 0 and not (summary.get("holdout") or {}).get("simulated_runs"):
         print(f"answered from the {summary['n_trials']} stored trials without simulating "
               f"({time.monotonic() - started:.1f} s)")
     wrote("study", out / "study.db" if storage is None else storage)

@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from drake_systems.trials.batch import run_batch
+from drake_systems.trials.batch import RESULTS, run_batch
 from drake_systems.trials.executors import make_executor
 from drake_systems.trials.metrics import paired_comparison, segmenter_summary
 from drake_systems.trials.protocol import build_protocol
@@ -457,6 +457,7 @@ def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol,
         chosen = GraspParams(**_as_params(summary["best"]["grasp_params"]))
         runners[f"tuned_{params_hash(chosen)}"] = factory(chosen)
     batch_dir = out / "holdout" / f"seed_{holdout_seed}"
+    recorded = len(_raw_lines(batch_dir / RESULTS))
     with make_executor(executor_args.pop("kind"), **executor_args) as ex:
         rows = run_batch(runners, protocol, batch_dir, ex, seed=holdout_seed, thumbnails=False, progress=progress,
                          validate=False)
@@ -466,6 +467,7 @@ def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol,
         "runs": sum(1 for r in protocol if not r.paper_only),
         "paper_only_runs": sum(1 for r in protocol if r.paper_only),
         "batch": str(batch_dir.relative_to(out)),
+        "simulated_runs": len(_raw_lines(batch_dir / RESULTS)) - recorded,  # 0: all were recorded already
         "incomplete_runs": INCOMPLETE,
         "default": _holdout_entry(by_name["default"], base),
         "tuned": None,
@@ -476,6 +478,10 @@ def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol,
         result["tuned_vs_default"] = {m: paired_comparison(tuned_rows, by_name["default"], m, INCOMPLETE)
                                       for m in ("a_g", "fpr")}
     return result
+
+
+def _raw_lines(path: Path) -> list[bytes]:
+    return [line for line in path.read_bytes().splitlines() if line.strip()] if path.is_file() else []
 
 
 def _holdout_entry(rows: list[dict[str, Any]], params: GraspParams) -> dict[str, Any]:
@@ -494,7 +500,7 @@ def tradeoff_plot(summary: dict[str, Any], path: Path) -> None:
 
     rows, best, max_fpr = summary["trials"], summary["best"], summary["max_fpr"]
     front_ids = set(summary["front"])
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
     others = [(r["fpr"], r["a_g"]) for r in rows if r["number"] not in front_ids]
     if others:
         ax.scatter(*zip(*others, strict=True), c="tab:gray", alpha=0.6, label="trial")
@@ -518,5 +524,5 @@ def tradeoff_plot(summary: dict[str, Any], path: Path) -> None:
     ax.set_xlim(-0.05, 1.05)
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     save_figure(fig, path)
