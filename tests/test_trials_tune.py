@@ -223,3 +223,16 @@ def test_search_spaces_fit_the_segmenter():
     learned = search_space("models/a.pt")
     low, high, _ = learned["threshold"]
     assert (low, high) == SOFTMAX_THRESHOLD and 0.0 < low < high < 1.0  # a calibrated probability
+
+
+def test_a_trial_whose_runs_all_errored_stops_the_study_and_writes_no_answer(tmp_path):
+    from drake_systems.trials.results import BatchFailed
+
+    def crashing(params):
+        return StandInRunner(grasp_params=params.to_dict(), crash_runs=("c000", "c001", "c002", "p000", "p001"))
+
+    with pytest.raises(BatchFailed, match="no trial of the batch"):
+        tune("standin", tmp_path, n_trials=2, max_fpr=0.5, runner_factory=crashing, **TOY)
+    assert not (tmp_path / "best_params.yaml").exists() and not (tmp_path / "tune_summary.json").exists()
+    study = optuna.load_study(study_name=STUDY_NAME, storage=f"sqlite:///{tmp_path / 'study.db'}")
+    assert [t.state.name for t in study.trials] == ["FAIL"]  # never a complete trial with A_G = FPR = 0
