@@ -1,7 +1,15 @@
-"""Speed of WasteGAN generation and training on this machine's CPU cores.
+"""Speed of WasteGAN generation and training on this machine's CPU cores or on a CUDA GPU.
 
     .venv/bin/python benchmarks/bench_gan.py [--threads 1,2] [--batch 8] [--repeats 5] [--presets cpu|main|all]
-                                             [--train-steps 3] [--json OUT.json]
+                                             [--train-steps 3] [--json OUT.json] [--device auto|cpu|cuda[:N]]
+                                             [--train-resolution R] [--amp]
+
+    # the GPU figures the study's SCALE=gpu projection reads (benchmarks/study/project_gpu.py):
+    .venv/bin/python benchmarks/bench_gan.py --device cuda --presets wastegan --train-resolution 256 \
+        --json out/bench_gan_cuda.json
+
+The same figures on either device (on CUDA every timing synchronises the GPU; --threads then only sets
+the CPU threads of the host side, and the training rows are measured once).
 
 Measured in one run:
 - the machine's matmul throughput (2048^2 fp32 matmul, median) = the practical FLOP/s limit;
@@ -53,21 +61,31 @@ PAPER_SEMANTICGAN_S = 2.2  # s/sample, SemanticGAN (paper)
 TARGET_S, AIM_S = 0.12, 0.06  # per 256^2 sample on the CPU cores
 
 
+DEVICE = torch.device("cpu")  # set by --device
+
+
+def _sync() -> None:
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize(DEVICE)
+
+
 def timed(fn, repeats: int, warmup: int = 1) -> tuple[float, float]:
-    """(median wall seconds, median process CPU seconds) of ``fn()``."""
+    """(median wall seconds, median process CPU seconds) of ``fn()`` (the GPU synchronised around it)."""
     for _ in range(warmup):
         fn()
     walls, cpus = [], []
     for _ in range(repeats):
+        _sync()
         w0, c0 = time.perf_counter(), time.process_time()
         fn()
+        _sync()
         walls.append(time.perf_counter() - w0)
         cpus.append(time.process_time() - c0)
     return statistics.median(walls), statistics.median(cpus)
 
 
 def matmul_flops_per_s(repeats: int) -> float:
-    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    a, b = torch.randn(2048, 2048, device=DEVICE), torch.randn(2048, 2048, device=DEVICE)
     wall, _ = timed(lambda: a @ b, repeats, warmup=2)
     return 2 * 2048 ** 3 / wall
 
@@ -93,8 +111,8 @@ def grouped_modulated_conv(self, x, w):
 def generator_figures(preset: str, resolution: int, batch: int, repeats: int, flops_limit: float) -> dict:
     cfg = load_preset(preset, {"model": {"resolution": resolution, "scale": max(resolution, 160)}})
     torch.manual_seed(0)
-    g = build_generator(cfg.model).eval()
-    z = torch.randn(batch, cfg.model.d_latent)
+    g = build_generator(cfg.model).eval().to(DEVICE)
+    z = torch.randn(batch, cfg.model.d_latent).to(DEVICE)
     counter = FlopCounterMode(display=False)
     with counter:  # FlopCounterMode's module tracker does not run under inference_mode
         g(z)
@@ -113,8 +131,8 @@ def generator_figures(preset: str, resolution: int, batch: int, repeats: int, fl
 def grouped_figures(resolution: int, batch: int, repeats: int) -> dict:
     cfg = load_preset("wastegan", {"model": {"resolution": resolution, "scale": max(resolution, 160)}})
     torch.manual_seed(0)
-    g = build_generator(cfg.model).eval()
-    z = torch.randn(batch, cfg.model.d_latent)
+    g = build_generator(cfg.model).eval().to(DEVICE)
+    z = torch.randn(batch, cfg.model.d_latent).to(DEVICE)
     fast = modulated.ModulatedConv2d.modulated_conv
     try:
         modulated.ModulatedConv2d.modulated_conv = grouped_modulated_conv
@@ -138,29 +156,33 @@ def grouped_figures(resolution: int, batch: int, repeats: int) -> dict:
             "s_per_sample": wall / batch, "cpu_s_per_sample": cpu / batch}
 
 
-def synthetic_dataset(root: Path, n: int = 8) -> Path:
+def synthetic_dataset(root: Path, n: int = 8, height: int = 180, width: int = 240) -> Path:
     rng = np.random.default_rng(0)
     for i in range(n):
-        rgb = rng.integers(60, 120, (180, 240, 3), dtype=np.uint8)
-        mask = np.zeros((180, 240), np.uint8)
+        rgb = rng.integers(60, 120, (height, width, 3), dtype=np.uint8)
+        mask = np.zeros((height, width), np.uint8)
         for cls in (1, 2, 3, 4):
-            top, left = int(rng.integers(0, 140)), int(rng.integers(0, 200))
+            top, left = int(rng.integers(0, height - 40)), int(rng.integers(0, width - 40))
             rgb[top:top + 35, left:left + 35] = rng.integers(0, 255, 3)
             mask[top:top + 35, left:left + 35] = cls
         write_frame(root, "train", f"f{i:03d}", rgb, mask)
     return root
 
 
-def train_figures(presets: list[str], batch: int, steps: int, root: Path, out: Path, threads: int) -> list[dict]:
+def train_figures(presets: list[str], batch: int, steps: int, root: Path, out: Path, threads: int,
+                  resolution: int | None = None, amp: bool = False) -> list[dict]:
     rows = []
     for name in presets:
-        # The paper presets at 128² (their CPU default); the CPU presets at their own 64².
+        # The paper presets at 128² (their CPU default); the CPU presets at their own 64²; or --train-resolution.
         override = {} if name.endswith("_cpu") else {"resolution": 128}
+        if resolution is not None:
+            override = {"resolution": resolution, "scale": max(resolution, 160)}
         cfg = load_preset(name, {"model": override, "train": {"batch_size": batch, "metrics_every": 0}})
         trainer = GanTrainer(cfg, root, out / f"{name}_{threads}", seed=0, progress=False,
-                             unlabeled_root=root if cfg.loss.seg_stop_image_grad else None)
+                             unlabeled_root=root if cfg.loss.seg_stop_image_grad else None, device=DEVICE, amp=amp)
         wall, cpu = timed(trainer.train_step, steps, warmup=1)
         rows.append({"preset": name, "resolution": cfg.model.resolution, "batch": batch, "threads": threads,
+                     "device": str(DEVICE), "amp": amp,
                      "s_per_step": wall, "cpu_s_per_step": cpu, "perceptual_backbone": trainer.perceptual_backbone})
         print(f"  train {name} ({threads} threads): {wall:.3f} s/step", file=sys.stderr)
     return rows
@@ -173,15 +195,28 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--presets", default="cpu",
                     help="'cpu' (the *_cpu presets and the paper's wastegan, semanticgan), "
-                         "'main' (wastegan_cpu, semanticgan_cpu) or 'all' (every preset but tiny)")
+                         "'main' (wastegan_cpu, semanticgan_cpu), 'all' (every preset but tiny) or a comma list")
     ap.add_argument("--train-steps", type=int, default=3)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--device", default="cpu", help="auto, cpu, cuda or cuda:N (default cpu)")
+    ap.add_argument("--amp", action="store_true", help="training rows with bfloat16 autocast (CUDA only)")
+    ap.add_argument("--train-resolution", type=int, default=None,
+                    help="patch size of every training row (default: 128² for the paper presets, 64² for *_cpu)")
     args = ap.parse_args()
+    global DEVICE
+    from wastegan.device import check_amp, device_note, resolve_device
+
+    DEVICE = resolve_device(args.device)
+    check_amp(args.amp, DEVICE)
+    print(device_note(args.device, DEVICE), file=sys.stderr)
     thread_counts = [int(t) for t in args.threads.split(",")]
     torch.set_num_threads(max(thread_counts))
+    if DEVICE.type == "cuda":
+        thread_counts = [max(thread_counts)]  # the GPU does the work: one row per preset
     allocator = reuse_freed_memory()
     limit = matmul_flops_per_s(args.repeats)
-    print(f"matmul: {limit / 1e9:.0f} GFLOP/s on {max(thread_counts)} threads", file=sys.stderr)
+    where = f"{max(thread_counts)} threads" if DEVICE.type == "cpu" else str(DEVICE)
+    print(f"matmul: {limit / 1e9:.0f} GFLOP/s on {where}", file=sys.stderr)
     gen = []
     for res in (64, 128, 256):
         for preset in ("wastegan", "semanticgan", "wastegan_cpu"):
@@ -192,17 +227,23 @@ def main() -> None:
         presets = ["wastegan_cpu", "semanticgan_cpu"]
     elif args.presets == "cpu":
         presets = [p for p in preset_names() if p.endswith("_cpu")] + ["wastegan", "semanticgan"]
-    else:
+    elif args.presets == "all":
         presets = [p for p in preset_names() if p != "tiny"]
+    else:  # a comma list of preset names
+        presets = args.presets.split(",")
     train = []
     with tempfile.TemporaryDirectory() as tmp:
-        root = synthetic_dataset(Path(tmp) / "data")
+        side = max(180, args.train_resolution or 0)
+        root = synthetic_dataset(Path(tmp) / "data", height=side, width=side * 4 // 3)
         for threads in thread_counts:
             torch.set_num_threads(threads)
-            train += train_figures(presets, args.batch, args.train_steps, root, Path(tmp) / "runs", threads)
+            train += train_figures(presets, args.batch, args.train_steps, root, Path(tmp) / "runs", threads,
+                                   args.train_resolution, args.amp)
     fast256 = next(r for r in gen if r["preset"] == "wastegan" and r["resolution"] == 256)
     result = {
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "threads": args.threads,
+                    "device": str(DEVICE),
+                    "gpu": torch.cuda.get_device_name(DEVICE) if DEVICE.type == "cuda" else None,
                     "torch": torch.__version__, "matmul_gflop_s": limit / 1e9,
                     "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "glibc_heap_reuse": allocator},
         "note": "wall-clock numbers depend on the machine and on its load at the time of the run",
@@ -227,7 +268,7 @@ def main() -> None:
     print(f"\nactivation modulation vs grouped weights at 256²: {g['speedup_of_activation_modulation']:.1f}× faster; "
           f"256² target ≤ {TARGET_S} s: {'met' if result['meets_target_256'] else 'NOT met'}, "
           f"aim ≤ {AIM_S} s: {'met' if result['meets_aim_256'] else 'NOT met'}")
-    print(f"\n| preset (train, batch {args.batch}) | patch | threads | s/step | CPU s/step | L_p backbone |")
+    print(f"\n| preset (train, batch {args.batch}, {DEVICE}) | patch | threads | s/step | CPU s/step | L_p backbone |")
     print("|---|---|---|---|---|---|")
     for r in train:
         print(f"| {r['preset']} | {r['resolution']}² | {r['threads']} | {r['s_per_step']:.3f} | "

@@ -1,4 +1,4 @@
-"""Segmenter speed on the CPU: training seconds per epoch and inference ms per camera frame.
+"""Segmenter speed on the CPU or a CUDA GPU (--device): training seconds per epoch and inference ms per camera frame.
 
 Per model (the paper's eight head x encoder combinations, or a subset given with --models):
 - training: the real training loop (``train_segmenter``, the default recipe: scale 160, 64² patches,
@@ -14,7 +14,10 @@ or real data: speed does not depend on content. Numbers depend on the machine's 
 when other processes share the cores, 2 torch threads oversubscribe them and wall times grow several
 fold; compare with ``--threads 1`` (the JSON also records CPU ms per frame, less load-sensitive).
 
-    .venv/bin/python benchmarks/bench_seg.py [--models DeepLabV3Plus:tu-mobilenetv3_large_100 ...]
+    .venv/bin/python benchmarks/bench_seg.py [--models DeepLabV3Plus:tu-mobilenetv3_large_100 ...] [--device cuda]
+
+The same figures on either device (``Segmenter.predict`` returns CPU arrays, so each timed call includes
+the transfer back; the JSON records the device).
 """
 
 from __future__ import annotations
@@ -65,8 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=10, help="timed inference calls per model")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (the machine has 2 cores)")
     parser.add_argument("--out", type=Path, default=Path("out/bench_seg"), help="folder for JSON + Markdown")
+    parser.add_argument("--device", default="cpu", help="auto, cpu, cuda or cuda:N (default cpu)")
     args = parser.parse_args(argv)
 
+    from wastegan.device import device_note, resolve_device
+
+    device = resolve_device(args.device)
+    print(device_note(args.device, device), flush=True)
     torch.set_num_threads(args.threads)
     models = [tuple(m.split(":", 1)) for m in args.models] if args.models else list(PAPER_MODELS)
     rng = np.random.default_rng(0)
@@ -78,10 +86,10 @@ def main(argv: list[str] | None = None) -> int:
         for arch, encoder in models:
             cfg = load_preset("default", arch=arch, encoder=encoder, scale=args.scale, epochs=args.epochs)
             run = Path(tmp) / model_slug(arch, encoder)
-            summary = train_segmenter(cfg, data, run, progress=False)
+            summary = train_segmenter(cfg, data, run, progress=False, device=device)
             history = json.loads((run / "history.json").read_text())
             epoch_s = history[-1]["seconds"]
-            seg = Segmenter.load(run / "best.pt")
+            seg = Segmenter.load(run / "best.pt", device)
             params = sum(p.numel() for p in seg.model.parameters())
             ms, cpu_ms = median_ms(seg, frame, args.runs)
             cam_ms, cam_cpu_ms = median_ms(seg, camera_frame, args.runs)
@@ -108,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{ms:6.1f} ms/640x480", flush=True)
 
     result = {
-        "benchmark": "segmenter training s/epoch and inference ms per 640x480 frame (CPU)",
+        "benchmark": f"segmenter training s/epoch and inference ms per 640x480 frame ({device})",
+        "device": str(device), "gpu": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
         "frames": args.frames, "scale": cfg.scale, "crop": cfg.crop, "crops_per_frame": cfg.crops_per_frame,
         "former_scale": FORMER_SCALE, "batch_size": cfg.batch_size, "threads": args.threads,
         "target_ms_320x240_default_model": TARGET_CAMERA_MS,
@@ -119,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         "models": rows,
     }
     lines = [
-        f"# Segmenter speed ({args.threads} CPU threads; {args.frames} toy frames at scale {cfg.scale}, "
+        f"# Segmenter speed ({device if device.type == 'cuda' else f'{args.threads} CPU threads'}; "
+        f"{args.frames} toy frames at scale {cfg.scale}, "
         f"{cfg.crop}² patches x {cfg.crops_per_frame} per frame, batch {cfg.batch_size})",
         "", "Numbers depend on machine load at run time. Inference: one frame through Segmenter.predict "
         f"(median of {args.runs}); 'former' = the same network at scale {FORMER_SCALE} (the frame shrunk to "

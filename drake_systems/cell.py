@@ -541,8 +541,9 @@ def _contaminant_index(spec) -> int | None:
     return next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
 
 
-def load_segmenter(segmenter) -> tuple[Any, str]:
-    """``"oracle"``, a checkpoint path or a loaded Segmenter -> (segmenter object or "oracle", name)."""
+def load_segmenter(segmenter, device: str = "cpu") -> tuple[Any, str]:
+    """``"oracle"``, a checkpoint path (loaded on ``device``) or a loaded Segmenter (left where it is) ->
+    (segmenter object or "oracle", name)."""
     if isinstance(segmenter, str) and segmenter == "oracle":
         return "oracle", "oracle"
     if isinstance(segmenter, (str, os.PathLike)):
@@ -551,7 +552,7 @@ def load_segmenter(segmenter) -> tuple[Any, str]:
         path = Path(segmenter)
         if not path.is_file():
             raise FileNotFoundError(f"segmenter checkpoint not found: {path} (or pass 'oracle')")
-        return Segmenter.load(path), str(path)
+        return Segmenter.load(path, device), str(path)
     if hasattr(segmenter, "predict"):
         return segmenter, getattr(segmenter, "path", type(segmenter).__name__).__str__()
     raise ValueError(f"segmenter must be 'oracle', a checkpoint path or a Segmenter, got {type(segmenter).__name__}")
@@ -564,7 +565,7 @@ def build_sorting_cell(config: SortingCellConfig | None = None, segmenter="oracl
     ``grasp_params`` default to ``config.default_grasp_params()``; ``systems`` substitutes
     application systems (module docstring)."""
     config = config or SortingCellConfig()
-    model, name = load_segmenter(segmenter)
+    model, name = load_segmenter(segmenter, config.segmenter_device)
     cell = SortingCell(config, model, name, grasp_params, meshcat, systems)
     cell.build(cell.sample_spec(seed, contaminant_class, paper_only))
     return cell

@@ -71,6 +71,9 @@ class SortingCellConfig:
     rest_check_interval: float = 0.05
     time_step: float | None = None  # override the preset's plant time step (s); None keeps it (2 ms: the suction
     # force's stability bound scales with 1/h^2, and at 4 ms light sheets slip off during the lift)
+    # where a learned segmenter loaded from a checkpoint runs: cpu (default: trial workers share no GPU and
+    # results stay bit-for-bit), auto, cuda or cuda:N (wastegan.device); checkpoints load on any device
+    segmenter_device: str = "cpu"
 
     def __post_init__(self):
         if self.width < 16 or self.height < 16:

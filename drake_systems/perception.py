@@ -4,7 +4,9 @@ Segmenters (each outputs ``labels`` (H, W) uint8, ``confidence`` (H, W) float32,
 probability of the predicted class, and ``logits`` (C, H, W) float32 or None):
 
 * ``SegmenterSystem``: a loaded ``wastegan.seg.Segmenter``; its one input is ``color_image``, the
-  camera's RGB image. It never sees the ground truth.
+  camera's RGB image. It never sees the ground truth. ``device`` (``cpu``, ``auto``, ``cuda[:N]``) moves
+  the segmenter there (None leaves it where it is; the cell loads checkpoints on
+  ``SortingCellConfig.segmenter_device``); labels and logits come back as CPU arrays either way.
 * ``OracleSegmenterSystem``: the ground truth; its one input is ``label_image``, the render label
   image, mapped to ZeroWaste ids (confidence 1, logits None, which ``select_grasps`` treats as
   ground truth).
@@ -92,11 +94,15 @@ class SegmenterSystem(_SegmenterBase):
     """A learned segmenter (a loaded ``wastegan.seg.Segmenter``: anything with ``predict(rgb) ->
     (labels, logits)``) as a LeafSystem. Its one input is ``color_image``."""
 
-    def __init__(self, segmenter, width: int, height: int):
+    def __init__(self, segmenter, width: int, height: int, device: str | None = None):
         super().__init__()
         if isinstance(segmenter, str) or not hasattr(segmenter, "predict"):
             raise ValueError(f"SegmenterSystem needs a loaded Segmenter (OracleSegmenterSystem is the ground "
                              f"truth), got {segmenter!r}")
+        if device is not None:
+            if not hasattr(segmenter, "to"):
+                raise ValueError(f"SegmenterSystem(device={device!r}): {type(segmenter).__name__} has no .to(device)")
+            segmenter = segmenter.to(device)
         self._segmenter = segmenter
         self._color = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
         self._declare_outputs(width, height, self._color)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import typer
 
@@ -37,3 +39,37 @@ def user_errors(fn: Callable) -> Callable:
 def wrote(what: str, path) -> None:
     # stderr, so that a command whose stdout is JSON stays machine-readable
     print(f"wrote {what}: {path}", file=sys.stderr)
+
+
+DEVICE_HELP = "auto (CUDA when available, else the CPU; the log says which), cpu, cuda or cuda:N."
+AMP_HELP = "Mixed precision (bfloat16 autocast; CUDA only, refused on the CPU)."
+
+
+def is_main_process() -> bool:
+    """False in the processes of rank > 0 under torchrun (they print nothing)."""
+    return os.environ.get("RANK", "0") in ("", "0")
+
+
+def select_device(spec: str, amp: bool = False):
+    """Resolve --device (and check --amp) once per command; says on stderr which device was chosen."""
+    from wastegan.device import check_amp, device_note, resolve_device
+
+    device = resolve_device(spec)
+    check_amp(amp, device)
+    if is_main_process():
+        print(device_note(spec, device), file=sys.stderr)
+    return device
+
+
+@contextlib.contextmanager
+def distributed(device) -> Iterator:
+    """The torchrun process group of this command (a single-process context without torchrun)."""
+    from wastegan.distributed import init_from_env
+
+    ctx = init_from_env(device)
+    if ctx.enabled and ctx.is_main:
+        print(f"distributed: {ctx.world_size} processes ({ctx.backend})", file=sys.stderr)
+    try:
+        yield ctx
+    finally:
+        ctx.close()

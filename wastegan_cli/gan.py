@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import user_errors, wrote
+from wastegan_cli.common import AMP_HELP, DEVICE_HELP, distributed, select_device, user_errors, wrote
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -32,13 +32,14 @@ def train(
     seed: int = typer.Option(0, "--seed", help="Seed of initialisation, data order, latents."),
     unlabeled: Path | None = typer.Option(None, "--unlabeled",
                                           help="Extra unlabeled images (ROOT/train/data) for D_rgb."),
-    batch_size: int | None = typer.Option(None, "--batch-size", help="Override train.batch_size."),
+    batch_size: int | None = typer.Option(None, "--batch-size",
+                                          help="Override train.batch_size (per process under torchrun: the "
+                                               "global batch is nproc x this)."),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
+    amp: bool = typer.Option(False, "--amp", help=AMP_HELP),
 ) -> None:
-    """Train a GAN preset on ROOT/train."""
-    from wastegan.config import to_dict
-    from wastegan.gan.config import load_preset
+    """Train a GAN preset on ROOT/train (one process, or one per GPU under torchrun: README, "GPUs")."""
     from wastegan.gan.perf import reuse_freed_memory
-    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer
 
     reuse_freed_memory()
     if steps < 1:
@@ -51,6 +52,18 @@ def train(
         torch.set_num_threads(threads)
     if kid_features is not None and not kid_features.is_file():
         raise FileNotFoundError(f"--kid-features: segmenter checkpoint not found: {kid_features}")
+    dev = select_device(device, amp)
+    with distributed(dev) as ctx:
+        _train(data, preset, steps, out, resume, resolution, scale, kid_features, seed, unlabeled, batch_size, dev,
+               amp, ctx)
+
+
+def _train(data, preset, steps, out, resume, resolution, scale, kid_features, seed, unlabeled, batch_size, device,
+           amp, ctx) -> None:
+    from wastegan.config import to_dict
+    from wastegan.gan.config import load_preset
+    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer
+
     overrides: dict = {}
     model_overrides = {k: v for k, v in (("resolution", resolution), ("scale", scale)) if v is not None}
     if model_overrides:
@@ -64,7 +77,7 @@ def train(
         if Path(recorded).resolve() != data.resolve():
             raise ValueError(f"{out / CHECKPOINT_NAME}: the run was trained on --data {recorded}, not {data}; a "
                              f"resumed run must see the same data (choose another --out for a new run)")
-        trainer = GanTrainer.resume(out, data_root=data, unlabeled_root=unlabeled)
+        trainer = GanTrainer.resume(out, data_root=data, unlabeled_root=unlabeled, device=device, amp=amp, dist=ctx)
         if preset is not None or overrides:
             # Only a config identical to the checkpoint's continues the same run.
             base = load_preset(preset or trainer.cfg.name, overrides)
@@ -74,16 +87,19 @@ def train(
             if changed or asked["name"] != have["name"]:
                 raise ValueError(f"{out / CHECKPOINT_NAME}: its config differs from the requested one "
                                  f"({', '.join(changed) or 'preset name'}); resume without changing the config")
-        print(f"resuming {out / CHECKPOINT_NAME} at step {trainer.step}")
+        if ctx.is_main:
+            print(f"resuming {out / CHECKPOINT_NAME} at step {trainer.step}")
     else:
         if (out / CHECKPOINT_NAME).exists():
             raise ValueError(f"{out / CHECKPOINT_NAME} already exists; pass --resume to continue it "
                              f"or choose another --out")
         trainer = GanTrainer(load_preset(preset or "wastegan", overrides), data, out, seed=seed,
-                             unlabeled_root=unlabeled, kid_features=kid_features)
+                             unlabeled_root=unlabeled, kid_features=kid_features, device=device, amp=amp, dist=ctx)
     if trainer.monitor is not None:
         print(f"metrics: {out / 'metrics.jsonl'}, curves: {out / 'training.png'}, samples: {out / 'samples'}")
     summary = trainer.train(steps)
+    if not ctx.is_main:
+        return
     rate = "no step run" if summary["seconds_per_step"] is None else f"{summary['seconds_per_step']:.3f} s/step"
     print(f"{summary['steps']} steps, {rate}; {summary['perceptual_note']}")
     wrote("checkpoint", summary["checkpoint"])
@@ -105,13 +121,16 @@ def generate(
     min_confidence: float | None = typer.Option(None, "--min-confidence",
                                                 help="Mark pixels whose top class probability is below this as 255."),
     split: str = typer.Option("train", "--split", help="Split folder to write."),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP),
 ) -> None:
     """Generate N synthetic image/mask pairs (resumable, deterministic per seed)."""
     from wastegan.gan.generate import generate_dataset
     from wastegan.gan.perf import reuse_freed_memory
 
     reuse_freed_memory()
-    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split)
+    dev = select_device(device)
+    result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence, split=split,
+                              device=dev)
     speed = f", {result['seconds_per_sample']:.3f} s/sample" if result["seconds_per_sample"] else ""
     print(f"{result['written']} written, {result['skipped']} already there{speed}")
     wrote("synthetic dataset", result["root"])

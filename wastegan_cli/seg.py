@@ -6,7 +6,15 @@ from pathlib import Path
 
 import typer
 
-from wastegan_cli.common import user_errors, wrote
+from wastegan_cli.common import (
+    AMP_HELP,
+    DEVICE_HELP,
+    distributed,
+    is_main_process,
+    select_device,
+    user_errors,
+    wrote,
+)
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -46,14 +54,17 @@ def train(
     epochs: int | None = typer.Option(None, help="Override the preset's epochs."),
     scale: int | None = typer.Option(None, help="Override the preset's scale (short side of the frames, px)."),
     crop: int | None = typer.Option(None, help="Override the preset's training crop (px)."),
-    batch_size: int | None = typer.Option(None, help="Override the preset's batch size."),
+    batch_size: int | None = typer.Option(None, help="Override the preset's batch size (per process under "
+                                                     "torchrun: the global batch is nproc x this)."),
     seed: int | None = typer.Option(None, help="Seed (model init, crops, synthetic sample)."),
     encoder_weights: Path | None = typer.Option(None, help="Local encoder weights file (no download)."),
     init_from: Path | None = typer.Option(None, help="Start from this segmenter checkpoint (fine-tune)."),
     resume: bool = typer.Option(False, help="Continue the run in --out from its last checkpoint."),
     threads: int | None = typer.Option(None, help="torch CPU threads."),
+    device: str = typer.Option("auto", help=DEVICE_HELP),
+    amp: bool = typer.Option(False, help=AMP_HELP),
 ) -> None:
-    """Train a segmenter on real (+ ratio x synthetic) frames."""
+    """Train a segmenter on real (+ ratio x synthetic) frames (one process, or one per GPU under torchrun)."""
     import torch
 
     from wastegan.seg.train import load_preset, train_segmenter
@@ -63,9 +74,15 @@ def train(
     cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, scale=scale, crop=crop,
                       batch_size=batch_size, seed=seed,
                       encoder_weights=str(encoder_weights) if encoder_weights else None)
-    print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
-          f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
-    summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume, init_from=init_from)
+    dev = select_device(device, amp)
+    if is_main_process():
+        print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
+              f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
+    with distributed(dev) as ctx:
+        summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume, init_from=init_from,
+                                  device=dev, amp=amp, dist=ctx)
+    if not ctx.is_main:
+        return
     val = summary["best_val_miou"]
     print(f"best val mIoU: {'n/a (no val split)' if val is None else f'{val:.4f}'} (epoch {summary['best_epoch']})")
     wrote("checkpoint", summary["checkpoint"])
@@ -80,12 +97,13 @@ def eval_(
     split: str = typer.Option("test", help="Split to evaluate."),
     out: Path | None = typer.Option(None, help="Folder for metrics.json and metrics.md "
                                                    "(default: eval_SPLIT beside the checkpoint)."),
+    device: str = typer.Option("auto", help=DEVICE_HELP),
 ) -> None:
     """mIoU, per-class IoU and pixel accuracy of a checkpoint on a split (full frames, native size)."""
     from wastegan.seg.eval import evaluate, markdown_table
 
     out = out or checkpoint.parent / f"eval_{split}"
-    result = evaluate(checkpoint, data, split, out)
+    result = evaluate(checkpoint, data, split, out, device=select_device(device))
     print(markdown_table(result))
     wrote("metrics", out / "metrics.json")
     wrote("table", out / "metrics.md")
@@ -105,6 +123,13 @@ def sweep(
     finetune: bool = typer.Option(False, help="Start ratio > 0 cells from the real-only checkpoint."),
     test: list[str] = typer.Option([], help="Extra test set as NAME=ROOT (its test split; repeatable)."),
     threads: int | None = typer.Option(None, help="torch CPU threads."),
+    device: str = typer.Option("auto", help=DEVICE_HELP + " With --executor ray: each cell's device, where auto "
+                                                          "(or cuda) is the GPU Ray gave the cell."),
+    executor: str = typer.Option("local", help="local (cells one after another here) or ray (cells as Ray tasks "
+                                               "spread over the GPUs of the machine or cluster)."),
+    gpus_per_cell: float = typer.Option(1.0, help="With --executor ray: GPUs each cell asks for (a fraction "
+                                                  "shares a GPU; 0 = CPU cells)."),
+    address: str | None = typer.Option(None, help="With --executor ray: the Ray cluster (default: a local Ray)."),
 ) -> None:
     """The augmentation-ratio study: one model per (model, source, ratio, seed), table and plots."""
     import torch
@@ -115,9 +140,12 @@ def sweep(
     if threads:
         torch.set_num_threads(threads)
     cfg = load_preset(preset, epochs=epochs)
+    if executor == "local":
+        device = str(select_device(device))
     run_sweep(cfg, real, _parse_pairs(synthetic, "--synthetic"), _parse_list(ratios, float, "--ratios"), out,
               models=model or None, seeds=_parse_list(seeds, int, "--seeds"), finetune=finetune,
-              extra_tests=_parse_pairs(test, "--test"))
+              extra_tests=_parse_pairs(test, "--test"), device=device, executor=executor,
+              gpus_per_cell=gpus_per_cell, address=address)
     wrote("results", out / "results.json")
     wrote("table", out / "results.md")
     wrote("plot", out / "miou_vs_ratio.png")

@@ -14,12 +14,14 @@ import os
 import time
 from pathlib import Path
 
+import torch
 from tqdm import tqdm
 
 from wastegan import __version__
 from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
 from wastegan.data.layout import DatasetError, frame_is_complete, read_meta, write_frame, write_meta
+from wastegan.device import resolve_device
 from wastegan.gan.config import GanConfig, config_from_dict
 from wastegan.gan.generator import Generator, build_generator
 from wastegan.gan.sampling import render_samples
@@ -33,20 +35,23 @@ def sample_name(index: int) -> str:
     return f"gan_{index:06d}"
 
 
-def load_generator(checkpoint: str | os.PathLike, ema: bool = True) -> tuple[Generator, GanConfig, dict]:
-    """The (EMA by default) generator of a training checkpoint, in eval mode, plus its config and the
-    checkpoint's bookkeeping (step, seed, preset)."""
+def load_generator(checkpoint: str | os.PathLike, ema: bool = True, device: str | torch.device = "cpu"
+                   ) -> tuple[Generator, GanConfig, dict]:
+    """The (EMA by default) generator of a training checkpoint, in eval mode on ``device``, plus its config
+    and the checkpoint's bookkeeping (step, seed, preset). The checkpoint is read on the CPU whatever
+    device wrote it."""
     ckpt = load_checkpoint(checkpoint)
     cfg = config_from_dict(ckpt["config"], f"{checkpoint}: config")
     g = build_generator(cfg.model)
     g.load_state_dict(ckpt["generator_ema" if ema else "generator"])
-    g.eval().requires_grad_(False)
+    g.to(resolve_device(device)).eval().requires_grad_(False)
     info = {"step": ckpt["step"], "seed": ckpt["seed"], "preset": ckpt["preset"]}
     return g, cfg, info
 
 
 def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLike, batch: int = 8, seed: int = 0,
-                     min_confidence: float | None = None, split: str = "train", progress: bool = True) -> dict:
+                     min_confidence: float | None = None, split: str = "train", progress: bool = True,
+                     device: str | torch.device = "cpu") -> dict:
     """Write samples 0..n-1 that are not complete yet; returns {written, skipped, root, seconds_per_sample}."""
     if n < 1:
         raise ValueError(f"--n must be >= 1, got {n}")
@@ -56,7 +61,7 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
         raise ValueError(f"--min-confidence must be in [0, 1], got {min_confidence}")
     out = Path(out)
     checkpoint = Path(checkpoint)
-    g, cfg, info = load_generator(checkpoint)
+    g, cfg, info = load_generator(checkpoint, device=device)
     digest = file_sha256(checkpoint)
     identity = {"checkpoint_sha256": digest, "seed": seed, "min_confidence": min_confidence, "split": split}
     meta = read_meta(out)
@@ -99,4 +104,4 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
         bar.close()
     elapsed = time.perf_counter() - t0
     return {"written": len(todo), "skipped": n - len(todo), "root": str(out),
-            "seconds_per_sample": elapsed / len(todo) if todo else None}
+            "seconds_per_sample": elapsed / len(todo) if todo else None, "device": str(next(g.parameters()).device)}

@@ -29,7 +29,7 @@ import torch
 from wastegan.atomic import save_figure, write_text
 from wastegan.classes import CLASS_NAMES, NUM_CLASSES
 from wastegan.data.layout import SPLITS, split_dir
-from wastegan.gan.sampling import sample_inputs
+from wastegan.gan.sampling import module_device, sample_inputs
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "training.png"
@@ -91,14 +91,14 @@ class TrainingMonitor:
         images, counts, conf_sum, clipped, pixels = [], torch.zeros(NUM_CLASSES, dtype=torch.float64), 0.0, 0.0, 0
         for start in range(0, len(indices), 32):
             chunk = indices[start:start + 32]
-            z, noise = sample_inputs(g_ema, self.seed, chunk)
+            z, noise = sample_inputs(g_ema, self.seed, chunk, device=module_device(g_ema))
             rgb, logits = g_ema(z, mixing_prob=0.0, noise=noise)
             images.append(to_uint8_image(rgb))
             if start < self.n_latents:
                 take = min(len(chunk), self.n_latents - start)
                 probs = torch.softmax(logits[:take], 1)
                 conf, labels = probs.max(1)
-                counts += torch.bincount(labels.flatten(), minlength=NUM_CLASSES).double()
+                counts += torch.bincount(labels.flatten(), minlength=NUM_CLASSES).double().cpu()
                 conf_sum += float(conf.sum())
                 clipped += float((rgb[:take].abs() > 1.0).float().sum())
                 pixels += labels.numel()

@@ -31,6 +31,11 @@ def sample_inputs(generator: Generator, seed: int, indices: list[int], device: s
     return z, noise
 
 
+def module_device(module: torch.nn.Module) -> torch.device:
+    """The device of a module's parameters (the CPU for a module without any)."""
+    return next(module.parameters(), torch.empty(0)).device
+
+
 def to_uint8_image(rgb: torch.Tensor) -> np.ndarray:
     """(B, 3, H, W) generator output in [-1, 1] -> (B, H, W, 3) uint8."""
     x = ((rgb.clamp(-1.0, 1.0) + 1.0) * 127.5).round().to(torch.uint8)
@@ -53,7 +58,9 @@ def to_label_mask(logits: torch.Tensor, min_confidence: float | None = None) -> 
 @torch.inference_mode()
 def render_samples(generator: Generator, seed: int, indices: list[int], min_confidence: float | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Images (B, H, W, 3) uint8 and masks (B, H, W) uint8 for the given sample indices."""
-    z, noise = sample_inputs(generator, seed, indices)
+    """Images (B, H, W, 3) uint8 and masks (B, H, W) uint8 for the given sample indices (latents and noise
+    drawn on the CPU and moved to the generator's device, so a sample is the same on every device up to
+    float rounding)."""
+    z, noise = sample_inputs(generator, seed, indices, device=module_device(generator))
     rgb, logits = generator(z, mixing_prob=0.0, noise=noise)
     return to_uint8_image(rgb), to_label_mask(logits, min_confidence)

@@ -18,10 +18,26 @@ Adam, betas (0, 0.99), lr 1e-4 for the synthesis net and both discriminators, 1e
 net. A checkpoint holds everything needed to continue bit-for-bit: models, optimisers, EMA weights,
 L_imc statistics, data order position, RNG states and step. A non-finite loss stops the run before
 the step is applied and leaves the last good checkpoint in place.
+
+Device and data parallelism (``wastegan.device``, ``wastegan.distributed``): the models live on
+``device``; real batches and latents are drawn on the CPU as before and moved there, so a CPU run is
+bit-for-bit what it was. Under ``torchrun`` (world size W > 1) ``train.batch_size`` is the batch of one
+rank and the global batch is W x batch_size. Every rank draws the global batch's real patches, latents
+and noise from the same shared random stream (seeded by ``seed`` on every rank) and keeps every W-th
+sample from its rank on, so the ranks see disjoint shares of the batch a single process with the global
+batch would see; what each rank draws inside its step (style mixing, DiffAugment) comes from its own
+stream (``rank_seed``). Gradients are averaged over the ranks after each backward (an all-reduce, not
+the DistributedDataParallel wrapper: the discriminators run several forwards per step and R1 needs a
+double backward). Losses that are means over samples therefore give exactly the single-process
+gradient of the global batch, up to float rounding; L_p, L_s, L_imc and L_share are computed from
+each rank's share of the batch (as StyleGAN2-ADA computes its per-GPU terms), and their EMA statistics
+are per rank. Rank 0 alone writes checkpoints, samples, metrics and summaries; the checkpoint holds
+every rank's own random stream and loss statistics, so a resume with the same W continues exactly.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import random
@@ -37,6 +53,8 @@ from wastegan import __version__
 from wastegan.atomic import torch_save, write_json, write_png
 from wastegan.classes import colorize_mask
 from wastegan.config import save_yaml, to_dict
+from wastegan.device import autocast_forward, check_amp, resolve_device, rng_states, set_rng_states
+from wastegan.distributed import DistContext, current, rank_seed
 from wastegan.gan.augment import diff_augment, parse_policy
 from wastegan.gan.config import GanConfig, config_from_dict
 from wastegan.gan.discriminator import Discriminator, MultiScalePatchDiscriminator
@@ -124,8 +142,14 @@ class GanTrainer:
 
     def __init__(self, cfg: GanConfig, data_root: str | Path, out: str | Path, seed: int = 0,
                  unlabeled_root: str | Path | None = None, progress: bool = True,
-                 kid_features: str | Path | None = None):
+                 kid_features: str | Path | None = None, device: str | torch.device = "cpu", amp: bool = False,
+                 dist: DistContext | None = None):
         self.cfg = cfg.validate()
+        self.device = resolve_device(device)
+        check_amp(amp, self.device)
+        self.amp = amp
+        self.dist = dist if dist is not None else current()
+        self.global_batch = cfg.train.batch_size * self.dist.world_size
         self.out = Path(out)
         self.seed = seed
         self.progress = progress
@@ -135,11 +159,21 @@ class GanTrainer:
         torch.manual_seed(seed)
         random.seed(seed)
         np.random.seed(seed % 2**32)
-        self.real = RealBatches(data_root, m.scale, m.resolution, t.batch_size, m.num_classes, seed, unlabeled_root)
-        self.g: Generator = build_generator(m)
+        self.real = RealBatches(data_root, m.scale, m.resolution, self.global_batch, m.num_classes, seed,
+                                unlabeled_root)
+        self.g: Generator = build_generator(m).to(self.device)
+        self.d_rgb, self.d_seg = build_discriminators(cfg)
+        self.d_rgb, self.d_seg = self.d_rgb.to(self.device), self.d_seg.to(self.device)
+        for module in (self.g, self.d_rgb, self.d_seg):
+            self.dist.broadcast_module(module)  # identical already (same seed); made certain
         self.g_ema: Generator = copy.deepcopy(self.g).eval()
         _set_requires_grad(self.g_ema, False)
-        self.d_rgb, self.d_seg = build_discriminators(cfg)
+        self._rank_rng: dict | None = None  # this rank's own stream (world size > 1)
+        if self.dist.enabled:
+            shared = self._get_rng()
+            torch.manual_seed(rank_seed(seed, self.dist.rank))
+            self._rank_rng = self._get_rng()
+            self._set_rng(shared)
         betas = tuple(t.betas)
         self.opt_g = torch.optim.Adam([
             {"params": list(self.g.synthesis.parameters()), "lr": t.lr_g},
@@ -152,19 +186,58 @@ class GanTrainer:
         self.anchor = ClassShareAnchor(lo.share_ema)
         self.kid_features = str(kid_features) if kid_features else None
         self.monitor: TrainingMonitor | None = None
-        if t.metrics_every > 0:
+        if t.metrics_every > 0 and self.dist.is_main:
             self.monitor = TrainingMonitor(self.out, data_root, m.scale, m.resolution, seed, t.metrics_latents,
                                            kid_features, t.kid_samples)
         self.train_seconds = 0.0
         if lo.perceptual_weight > 0:
             self.perceptual_backbone, self.vgg, self.perceptual_note = build_perceptual_backbone(
                 lo.perceptual_backbone, lo.vgg16_weights)
+            if self.vgg is not None:
+                self.vgg = self.vgg.to(self.device)
         else:
             self.perceptual_backbone, self.vgg, self.perceptual_note = "none", None, "L_p: off (perceptual_weight 0)"
         self.step = 0
         self.history: list[dict] = []
         self.last_losses: dict[str, float] = {}
         self.last_checkpoint_step: int | None = None
+        if amp:  # bfloat16 autocast inside the networks' forwards; losses and weights stay float32
+            for module in (self.g, self.d_rgb, self.d_seg) + ((self.vgg,) if self.vgg is not None else ()):
+                autocast_forward(module, self.device)
+
+    # --- device, ranks ------------------------------------------------------------------------------
+
+    def _get_rng(self) -> dict:
+        return {"cpu": torch.get_rng_state(), **rng_states(self.device)}
+
+    def _set_rng(self, state: dict) -> None:
+        torch.set_rng_state(state["cpu"])
+        set_rng_states(state, self.device)
+
+    @contextlib.contextmanager
+    def _rank_stream(self):
+        """With W > 1: the torch RNG of this rank's own stream inside, the shared stream outside."""
+        if self._rank_rng is None:
+            yield
+            return
+        shared = self._get_rng()
+        self._set_rng(self._rank_rng)
+        try:
+            yield
+        finally:
+            self._rank_rng = self._get_rng()
+            self._set_rng(shared)
+
+    def _rank_state(self) -> dict:
+        """What differs between ranks: their own random stream and the per-rank loss statistics."""
+        return {"rng": self._rank_rng, "imc": self.imc.state_dict(), "share_anchor": self.anchor.state_dict()}
+
+    def _loss_state_to_device(self) -> None:
+        def to(t):
+            return t.to(self.device) if isinstance(t, torch.Tensor) else t
+
+        self.imc.real_joint, self.imc.fake_joint = to(self.imc.real_joint), to(self.imc.fake_joint)
+        self.anchor.real_shares = to(self.anchor.real_shares)
 
     # --- checkpointing ------------------------------------------------------------------------------
 
@@ -194,7 +267,9 @@ class GanTrainer:
             "imc": self.imc.state_dict(),
             "share_anchor": self.anchor.state_dict(),
             "real_batches": self.real.state_dict(),
-            "rng": rng_state(),
+            "rng": {**rng_state(), **rng_states(self.device)},
+            "world_size": self.dist.world_size,
+            "device": str(self.device),
             "history": self.history,
             "metrics": self.monitor.state_dict() if self.monitor else [],
             # the loss values since the last metrics line, so a resume between two lines averages the same steps
@@ -204,21 +279,35 @@ class GanTrainer:
         }
 
     def save_checkpoint(self) -> Path:
-        self.out.mkdir(parents=True, exist_ok=True)
-        torch_save(self.checkpoint_path, self.state_dict())
-        write_json(self.out / "losses.json", {"preset": self.cfg.name, "history": self.history})
+        ranks = self.dist.gather(self._rank_state()) if self.dist.enabled else None  # every rank takes part
+        if self.dist.is_main:
+            state = self.state_dict()
+            if ranks is not None:
+                state["ranks"] = ranks
+            self.out.mkdir(parents=True, exist_ok=True)
+            torch_save(self.checkpoint_path, state)
+            write_json(self.out / "losses.json", {"preset": self.cfg.name, "history": self.history})
         self.last_checkpoint_step = self.step
         return self.checkpoint_path
 
     @classmethod
     def resume(cls, out: str | Path, data_root: str | Path | None = None, unlabeled_root: str | Path | None = None,
-               progress: bool = True) -> GanTrainer:
-        """Rebuild a trainer from ``OUT/checkpoint.pt`` so that the next step equals the uninterrupted run's."""
+               progress: bool = True, device: str | torch.device = "cpu", amp: bool = False,
+               dist: DistContext | None = None) -> GanTrainer:
+        """Rebuild a trainer from ``OUT/checkpoint.pt`` so that the next step equals the uninterrupted run's
+        (on any device: the checkpoint is read on the CPU and moved; bit-exact on the device it was written on)."""
         ckpt = load_checkpoint(Path(out) / CHECKPOINT_NAME)
+        dist = dist if dist is not None else current()
+        trained = int(ckpt.get("world_size", 1))
+        if trained != dist.world_size:
+            raise ValueError(f"{Path(out) / CHECKPOINT_NAME}: trained by {trained} process(es), resumed by "
+                             f"{dist.world_size}; resume with the same number (torchrun --nproc_per_node {trained}"
+                             f"{'' if trained > 1 else ', or without torchrun'}): the global batch and every rank's "
+                             f"random stream are part of the run")
         cfg = config_from_dict(ckpt["config"], f"{Path(out) / CHECKPOINT_NAME}: config")
         trainer = cls(cfg, data_root or ckpt["data_root"], out, ckpt["seed"],
                       unlabeled_root if unlabeled_root is not None else ckpt["unlabeled_root"], progress,
-                      kid_features=ckpt.get("kid_features"))
+                      kid_features=ckpt.get("kid_features"), device=device, amp=amp, dist=dist)
         trainer.load_state_dict(ckpt)
         return trainer
 
@@ -233,6 +322,12 @@ class GanTrainer:
         self.imc.load_state_dict(ckpt["imc"])
         if "share_anchor" in ckpt:
             self.anchor.load_state_dict(ckpt["share_anchor"])
+        if self.dist.enabled:
+            mine = ckpt["ranks"][self.dist.rank]
+            self.imc.load_state_dict(mine["imc"])
+            self.anchor.load_state_dict(mine["share_anchor"])
+            self._rank_rng = mine["rng"]
+        self._loss_state_to_device()
         self.real.load_state_dict(ckpt["real_batches"])
         self.step = int(ckpt["step"])
         self.history = list(ckpt["history"])
@@ -241,6 +336,7 @@ class GanTrainer:
             self.monitor.load_state_dict(ckpt.get("metrics", []), ckpt.get("metrics_window"))
         self.last_checkpoint_step = self.step
         set_rng_state(ckpt["rng"])
+        set_rng_states(ckpt["rng"], self.device)
 
     # --- one step -----------------------------------------------------------------------------------
 
@@ -248,7 +344,8 @@ class GanTrainer:
         return diff_augment(x, self.augment) if self.augment else x
 
     def _check_finite(self, losses: dict[str, torch.Tensor], phase: str) -> None:
-        bad = {k: float(v.detach()) for k, v in losses.items() if not math.isfinite(float(v.detach()))}
+        values = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()})  # every rank stops together
+        bad = {k: v for k, v in values.items() if not math.isfinite(v)}
         if bad:
             where = (f"{self.checkpoint_path} (step {self.last_checkpoint_step})" if self.last_checkpoint_step
                      is not None else "none written yet")
@@ -275,12 +372,27 @@ class GanTrainer:
         lo = self.cfg.loss
         return lo.r1_gamma > 0 and lo.r1_on in ("both", which) and self.step % lo.r1_every == 0
 
-    def train_step(self) -> dict[str, float]:
-        cfg, lo = self.cfg, self.cfg.loss
+    def _step_inputs(self) -> tuple[dict[str, torch.Tensor], torch.Tensor, list[torch.Tensor] | str]:
+        """The real batch, latents and (with W > 1) the noise of this step, on the device: with W > 1 the
+        global batch's, drawn from the shared stream, of which this rank keeps every W-th sample."""
         real = self.real.next()
+        z = torch.randn(real["image"].shape[0], self.cfg.model.d_latent)
+        noise: list[torch.Tensor] | str = "random"  # a single process draws it inside the generator, as before
+        if self.dist.enabled:
+            noise = self.g.synthesis.make_noise(self.global_batch, device=self.device)
+            share = slice(self.dist.rank, None, self.dist.world_size)
+            real, z, noise = {k: v[share] for k, v in real.items()}, z[share], [n[share] for n in noise]
+        return {k: v.to(self.device) for k, v in real.items()}, z.to(self.device), noise
+
+    def train_step(self) -> dict[str, float]:
+        real, z, noise = self._step_inputs()
+        with self._rank_stream():
+            return self._train_step(real, z, noise)
+
+    def _train_step(self, real: dict[str, torch.Tensor], z: torch.Tensor, noise) -> dict[str, float]:
+        cfg, lo = self.cfg, self.cfg.loss
         real_img, real_onehot = real["image"], real["onehot"]  # (B, 3, R, R) in [-1, 1], (B, C, R, R)
-        z = torch.randn(real_img.shape[0], cfg.model.d_latent)
-        fake_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob)
+        fake_img, fake_logits = self.g(z, mixing_prob=cfg.model.style_mixing_prob, noise=noise)
         fake_probs = torch.softmax(fake_logits, dim=1)
         # What D_seg sees of the generated mask: straight-through hard masks under the collapse guard.
         fake_mask = straight_through_one_hot(fake_probs) if lo.collapse_guard else fake_probs
@@ -312,6 +424,7 @@ class GanTrainer:
         self.opt_d_rgb.zero_grad(set_to_none=True)
         self.opt_d_seg.zero_grad(set_to_none=True)
         (loss_d_rgb + loss_d_seg).backward()
+        self.dist.average_gradients(self.d_rgb, self.d_seg)
         self.opt_d_rgb.step()
         self.opt_d_seg.step()
 
@@ -368,6 +481,7 @@ class GanTrainer:
         self._check_finite(terms, "generator")
         self.opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
+        self.dist.average_gradients(self.g)
         self.opt_g.step()
         self._update_ema()
         self.step += 1
@@ -377,7 +491,7 @@ class GanTrainer:
         losses = {"d_rgb": loss_d_rgb, "d_seg": loss_d_seg, **terms,
                   "D_rgb_real": d_real_rgb.mean(), "D_rgb_fake": d_fake_rgb.mean(),
                   "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean(), "clipped": clipped}
-        self.last_losses = {k: float(v.detach()) for k, v in losses.items()}
+        self.last_losses = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()})
         return self.last_losses
 
     def ema_beta(self) -> float:
@@ -388,8 +502,8 @@ class GanTrainer:
             return t.ema_decay
         ema_nimg = t.ema_kimg * 1000.0
         if t.ema_rampup is not None:
-            ema_nimg = min(ema_nimg, (self.step + 1) * t.batch_size * t.ema_rampup)
-        return 0.5 ** (t.batch_size / max(ema_nimg, 1e-8))
+            ema_nimg = min(ema_nimg, (self.step + 1) * self.global_batch * t.ema_rampup)
+        return 0.5 ** (self.global_batch / max(ema_nimg, 1e-8))
 
     @torch.no_grad()
     def _update_ema(self) -> None:
@@ -416,15 +530,17 @@ class GanTrainer:
         if steps < self.step:
             raise ValueError(f"--steps {steps} is below the checkpoint's step {self.step}")
         t = self.cfg.train
-        self.out.mkdir(parents=True, exist_ok=True)
-        save_yaml(self.cfg, self.out / "config.yaml")
-        print(self.perceptual_note, file=sys.stderr)
-        if self.monitor is not None:
-            print(self.monitor.kid_note, file=sys.stderr)
+        main = self.dist.is_main  # rank 0 alone writes files and prints
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            save_yaml(self.cfg, self.out / "config.yaml")
+            print(self.perceptual_note, file=sys.stderr)
+            if self.monitor is not None:
+                print(self.monitor.kid_note, file=sys.stderr)
         self.g.train()
         start, t0 = self.step, time.perf_counter()
         seconds_before = self.train_seconds
-        bar = tqdm(total=steps, initial=self.step, desc=f"gan {self.cfg.name}", disable=not self.progress,
+        bar = tqdm(total=steps, initial=self.step, desc=f"gan {self.cfg.name}", disable=not (self.progress and main),
                    dynamic_ncols=True)
         try:
             while self.step < steps:
@@ -434,7 +550,7 @@ class GanTrainer:
                 if self.monitor is not None:
                     self.monitor.observe(losses)
                     if self.step % t.metrics_every == 0 or self.step == steps:
-                        rec = self.monitor.measure(self.g_ema, self.step, self.step * t.batch_size / 1000.0,
+                        rec = self.monitor.measure(self.g_ema, self.step, self.step * self.global_batch / 1000.0,
                                                    self.train_seconds)
                         bar.write(f"step {self.step}: contaminant share {rec['contaminant_share']:.3f} (real "
                                   f"{rec['real_contaminant_share']:.3f}), max prob {rec['mean_max_prob']:.2f}"
@@ -442,7 +558,7 @@ class GanTrainer:
                 bar.set_postfix({k: f"{losses[k]:.3f}" for k in ("d_rgb", "d_seg", "g") if k in losses})
                 if self.step % t.log_every == 0 or self.step == steps:
                     self.history.append({"step": self.step, **losses})
-                if self.step % t.sample_every == 0 or self.step == steps:
+                if (self.step % t.sample_every == 0 or self.step == steps) and main:
                     self.write_sample_grid()
                 if self.step % t.checkpoint_every == 0 or self.step == steps:
                     self.save_checkpoint()
@@ -459,6 +575,9 @@ class GanTrainer:
             "unlabeled_root": self.unlabeled_root, "kid_features": self.kid_features,
             "train_seconds": self.train_seconds,
             "final_metrics": self.monitor.records[-1] if self.monitor and self.monitor.records else None,
+            "device": str(self.device), "amp": self.amp, "world_size": self.dist.world_size,
+            "batch_per_rank": t.batch_size, "global_batch": self.global_batch,
         }
-        write_json(self.out / "summary.json", summary)
+        if main:
+            write_json(self.out / "summary.json", summary)
         return summary

@@ -92,10 +92,12 @@ def collect_logits(model: torch.nn.Module, dataset, stride: int) -> tuple[list[t
 
     was_training = model.training
     model.eval()
+    device = next(model.parameters()).device  # logits come back to the CPU, where T is fitted
     logits, masks = [], []
     for i in range(len(dataset)):
         item = dataset[i]
-        logits.append(forward_padded(model, normalize(item["image"][None], IMAGENET_MEAN, IMAGENET_STD), stride)[0])
+        x = normalize(item["image"][None].to(device), IMAGENET_MEAN, IMAGENET_STD)
+        logits.append(forward_padded(model, x, stride)[0].cpu())
         masks.append(item["mask"])
     model.train(was_training)
     return logits, masks

@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from wastegan.atomic import write_json, write_text
 from wastegan.classes import IGNORE_INDEX
 from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
+from wastegan.device import resolve_device
 from wastegan.seg.calibration import CalibrationStats
 from wastegan.seg.data import check_classes
 from wastegan.seg.infer import Segmenter
@@ -25,9 +26,11 @@ from wastegan.seg.metrics import ConfusionMatrix
 
 
 def evaluate(checkpoint: str | os.PathLike | Segmenter, data: str | os.PathLike, split: str = "test",
-             out: str | os.PathLike | None = None, progress: bool = True) -> dict[str, Any]:
-    """Metrics of ``checkpoint`` on ``data/split``; writes ``out/metrics.json`` and ``out/metrics.md`` if given."""
-    seg = checkpoint if isinstance(checkpoint, Segmenter) else Segmenter.load(checkpoint)
+             out: str | os.PathLike | None = None, progress: bool = True,
+             device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Metrics of ``checkpoint`` on ``data/split``; writes ``out/metrics.json`` and ``out/metrics.md`` if given.
+    A checkpoint path is loaded on ``device`` (a loaded Segmenter runs where it is)."""
+    seg = checkpoint if isinstance(checkpoint, Segmenter) else Segmenter.load(checkpoint, resolve_device(device))
     data = Path(data)
     frames = list_frames(data, split)  # a missing or empty split is a DatasetError naming the folder
     check_classes(data, seg.classes, "the checkpoint")
@@ -51,7 +54,7 @@ def evaluate(checkpoint: str | os.PathLike | Segmenter, data: str | os.PathLike,
     result = {
         "checkpoint": str(getattr(seg, "path", "")),
         "arch": seg.arch, "encoder": seg.encoder, "scale": seg.scale, "crop": seg.crop,
-        "data": str(data), "split": split, "frames": len(frames),
+        "data": str(data), "split": split, "frames": len(frames), "device": str(seg.device),
         "ms_per_frame": 1000.0 * seconds / len(frames),
         **cm.summary(seg.classes),
         "temperature": seg.temperature,

@@ -123,7 +123,9 @@ class Segmenter:
     """A trained segmentation network with its checkpoint's scale and normalisation (CPU by default)."""
 
     def __init__(self, model: torch.nn.Module, meta: dict[str, Any], device: str | torch.device = "cpu"):
-        self.device = torch.device(device)
+        from wastegan.device import resolve_device
+
+        self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.meta = {k: v for k, v in meta.items() if k != "state_dict"}
         self.arch: str = meta["arch"]
@@ -140,7 +142,8 @@ class Segmenter:
 
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> Segmenter:
-        """Rebuild the network from ``path`` (no weight download); raises CheckpointError on a bad file."""
+        """Rebuild the network from ``path`` (no weight download) on ``device`` (the file is read on the CPU,
+        whatever device trained it); raises CheckpointError on a bad file."""
         from wastegan.seg.models import build_model
 
         ckpt = read_checkpoint(path)
@@ -152,6 +155,14 @@ class Segmenter:
         seg = cls(model, ckpt, device)
         seg.path = Path(path)
         return seg
+
+    def to(self, device: str | torch.device) -> Segmenter:
+        """Move the network to ``device`` (``auto``, ``cpu``, ``cuda[:N]``; ``wastegan.device``); returns self."""
+        from wastegan.device import resolve_device
+
+        self.device = resolve_device(device)
+        self.model = self.model.to(self.device)
+        return self
 
     def __repr__(self) -> str:
         return (f"Segmenter(arch={self.arch!r}, encoder={self.encoder!r}, scale={self.scale}, crop={self.crop}, "

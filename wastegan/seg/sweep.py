@@ -14,6 +14,14 @@ Output folder:
     class_frequencies.png/.json real vs each synthetic set (log scale)
 
 Resumable: a cell with its test.json is done and skipped; a cell with a partial run resumes it.
+
+Executors: ``local`` (the default) trains the cells one after another in this process; ``ray`` runs
+each cell as a Ray task asking for ``gpus_per_cell`` GPUs (``num_gpus``; fractions share a GPU, 0 runs
+on CPUs) and one CPU, on a local Ray or the cluster at ``address``, so the cells spread over the GPUs
+of a machine or a cluster. Ray gives each task its GPUs through CUDA_VISIBLE_DEVICES, so ``device``
+``auto`` (or ``cuda``) there means the task's GPU. A fine-tuned cell waits for its real-only cell. The
+workers write their cells' folders themselves: on a cluster OUT must be on a file system every node
+shares. A cell's result does not depend on the executor (same seed, same single thread per cell).
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from wastegan.seg.models import canonical_arch, canonical_encoder, model_slug
 from wastegan.seg.train import RunFolderError, TrainConfig, train_segmenter
 
 REAL_ONLY = "real"
+EXECUTORS = ("local", "ray")
 PRIMARY_TEST = "test"
 
 
@@ -195,13 +204,48 @@ def plot_miou_vs_ratio(rows: list[dict[str, Any]], out: str | os.PathLike, title
     return save_figure(fig, out)
 
 
+def run_cell(cfg: TrainConfig, cell: Cell, out: Path, real: Path, sources: dict[str, Path], tests: dict[str, Path],
+             finetune: bool, progress: bool = True, device: str = "cpu") -> dict[str, Any]:
+    """Train and test one cell; writes its run folder and test.json, returns the test.json content."""
+    from wastegan.seg.eval import evaluate
+
+    folder = cell.folder(out)
+    cell_cfg = dataclasses.replace(cfg, arch=cell.arch, encoder=cell.encoder, seed=cell.seed)
+    init = None
+    if finetune and cell.ratio > 0:
+        init = Cell(cell.arch, cell.encoder, REAL_ONLY, 0.0, cell.seed).folder(out) / "best.pt"
+    summary = train_segmenter(cell_cfg, real, folder, synthetic=sources.get(cell.source), ratio=cell.ratio,
+                              resume=True, init_from=init, progress=progress, device=device)
+    metrics = {name: evaluate(folder / "best.pt", root, "test", progress=progress, device=device)
+               for name, root in tests.items()}
+    for m in metrics.values():
+        m.pop("confusion_matrix", None)
+    result = {**dataclasses.asdict(cell), "model": cell.model, "run": str(folder),
+              "val_miou": summary["best_val_miou"], "train_seconds": summary["train_seconds"],
+              "n_synthetic": summary["data"]["n_synthetic"],
+              "synthetic_with_replacement": summary["data"]["synthetic_with_replacement"], "metrics": metrics,
+              "device": summary.get("device")}
+    write_json(folder / "test.json", result)
+    return result
+
+
 def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str | os.PathLike],
               ratios: list[float], out: str | os.PathLike, models: list[str] | None = None,
               seeds: list[int] | tuple[int, ...] = (0,), finetune: bool = False,
-              extra_tests: dict[str, str | os.PathLike] | None = None, progress: bool = True) -> dict[str, Any]:
+              extra_tests: dict[str, str | os.PathLike] | None = None, progress: bool = True,
+              device: str = "cpu", executor: str = "local", gpus_per_cell: float = 1.0,
+              address: str | None = None) -> dict[str, Any]:
     """Train and evaluate every cell not yet done; write results, tables and plots (module docstring)."""
-    from wastegan.seg.eval import evaluate
+    if executor not in EXECUTORS:
+        raise ValueError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if executor == "local" and address is not None:
+        raise ValueError("--address only applies to --executor ray")
+    if not (math.isfinite(gpus_per_cell) and gpus_per_cell >= 0):
+        raise ValueError(f"--gpus-per-cell must be >= 0, got {gpus_per_cell}")
+    if executor == "local":
+        from wastegan.device import resolve_device
 
+        resolve_device(device)  # a device that cannot be used fails before any cell trains
     cfg = cfg.validate()
     real, out = Path(real), Path(out)
     src = {name: Path(root) for name, root in sources.items()}
@@ -219,32 +263,32 @@ def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str 
     write_json(out / "sweep.json", record)
 
     cells = plan_cells(model_list, {k: str(v) for k, v in src.items()}, ratios, list(seeds))
-    done: list[dict[str, Any]] = []
+    finished: dict[int, dict[str, Any]] = {}  # plan index -> test.json; results list the cells in plan order
+    todo: list[tuple[int, Cell]] = []
     for index, cell in enumerate(cells):
-        folder = cell.folder(out)
-        result_path = folder / "test.json"
+        result_path = cell.folder(out) / "test.json"
         if result_path.is_file():
-            done.append(json.loads(result_path.read_text()))
-            continue
-        print(f"[{index + 1}/{len(cells)}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed}")
-        cell_cfg = dataclasses.replace(cfg, arch=cell.arch, encoder=cell.encoder, seed=cell.seed)
-        init = None
-        if finetune and cell.ratio > 0:
-            init = Cell(cell.arch, cell.encoder, REAL_ONLY, 0.0, cell.seed).folder(out) / "best.pt"
-        summary = train_segmenter(cell_cfg, real, folder, synthetic=src.get(cell.source), ratio=cell.ratio,
-                                  resume=True, init_from=init, progress=progress)
-        metrics = {name: evaluate(folder / "best.pt", root, "test", progress=progress) for name, root in tests.items()}
-        for m in metrics.values():
-            m.pop("confusion_matrix", None)
-        result = {**dataclasses.asdict(cell), "model": cell.model, "run": str(folder),
-                  "val_miou": summary["best_val_miou"], "train_seconds": summary["train_seconds"],
-                  "n_synthetic": summary["data"]["n_synthetic"],
-                  "synthetic_with_replacement": summary["data"]["synthetic_with_replacement"], "metrics": metrics}
-        write_json(result_path, result)
-        done.append(result)
-        _write_results(out, record, done, tests)
+            finished[index] = json.loads(result_path.read_text())
+        else:
+            todo.append((index, cell))
 
-    results = _write_results(out, record, done, tests, plots=True)
+    def done() -> list[dict[str, Any]]:
+        return [finished[i] for i in sorted(finished)]
+
+    if executor == "local":
+        for index, cell in todo:
+            print(f"[{index + 1}/{len(cells)}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed}")
+            finished[index] = run_cell(cfg, cell, out, real, src, tests, finetune, progress, device)
+            _write_results(out, record, done(), tests)
+    else:
+        from wastegan.remote import run_cells_on_ray
+
+        for index, result in run_cells_on_ray(cfg, todo, len(cells), out, real, src, tests, finetune, device,
+                                              gpus_per_cell, address):
+            finished[index] = result
+            _write_results(out, record, done(), tests)
+
+    results = _write_results(out, record, done(), tests, plots=True)
     series = {REAL_ONLY: class_frequencies(real, ("train",))}
     series.update({name: class_frequencies(root) for name, root in src.items()})
     write_json(out / "class_frequencies.json", series)

@@ -26,12 +26,24 @@ or refused):
     best.pt       the segmenter checkpoint (``Segmenter.load``), rewritten atomically when val improves
     history.json  per-epoch loss, val mIoU, seconds
     summary.json  what was trained on, final/best val mIoU
+
+Device and data parallelism (``wastegan.device``, ``wastegan.distributed``): the model trains on
+``device``; patches are cut and augmented on the CPU as before, so a CPU run is bit-for-bit what it was.
+Under ``torchrun`` (world size W > 1) the model is wrapped in DistributedDataParallel, ``batch_size`` is
+the batch of one rank and the global batch is W x batch_size: every rank draws the same permutation of
+the patches (the loader generator is seeded alike) and takes every W-th item of each global batch, so an
+epoch sees every patch once over all ranks; random crops and augmentation come from each rank's own
+stream (rank 0: the single-process stream; rank r: ``rank_seed(seed, r)``). BatchNorm statistics are per
+rank (DDP broadcasts rank 0's buffers). Rank 0 alone validates, keeps the best weights and writes files;
+``last.pt`` holds every rank's random state, so a resume with the same W continues exactly.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -44,6 +56,8 @@ from wastegan import __version__
 from wastegan.atomic import torch_save, write_json
 from wastegan.classes import CLASS_NAMES, IGNORE_INDEX, NUM_CLASSES
 from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
+from wastegan.device import AMP_DTYPE, check_amp, resolve_device, rng_states, set_rng_states
+from wastegan.distributed import DistContext, ShardedBatchSampler, current, rank_seed
 from wastegan.seg.data import WEIGHTINGS, build_training_data
 from wastegan.seg.infer import (
     CHECKPOINT_FORMAT,
@@ -172,11 +186,12 @@ def validate(model: torch.nn.Module, dataset, stride: int, mean=IMAGENET_MEAN, s
     """Metrics over ``dataset`` (mode="full" items), one frame at a time (frames differ in size)."""
     was_training = model.training
     model.eval()
+    device = next(model.parameters()).device
     cm = ConfusionMatrix(NUM_CLASSES)
     for i in range(len(dataset)):
         item = dataset[i]
-        logits = forward_padded(model, normalize(item["image"][None], mean, std), stride)
-        cm.update(logits.argmax(1)[0], item["mask"])
+        logits = forward_padded(model, normalize(item["image"][None].to(device), mean, std), stride)
+        cm.update(logits.argmax(1)[0].cpu(), item["mask"])
     model.train(was_training)
     return cm.summary()
 
@@ -188,8 +203,6 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
         if not resume:
             raise RunFolderError(f"{out}: already holds a training run; pass --resume to continue it or choose "
                                  f"another --out")
-        import json
-
         saved = json.loads(run_json.read_text())
         diffs = sorted(k for k in set(saved) | set(record) if saved.get(k) != record.get(k))
         if diffs:
@@ -214,8 +227,15 @@ def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
 
 def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.PathLike,
                     synthetic: str | os.PathLike | None = None, ratio: float = 0.0, resume: bool = False,
-                    init_from: str | os.PathLike | None = None, progress: bool = True) -> dict[str, Any]:
+                    init_from: str | os.PathLike | None = None, progress: bool = True,
+                    device: str | torch.device = "cpu", amp: bool = False,
+                    dist: DistContext | None = None) -> dict[str, Any]:
     """Train one segmenter (see module docstring); returns the summary dict also written to summary.json."""
+    device = resolve_device(device)
+    check_amp(amp, device)
+    dist = dist if dist is not None else current()
+    main = dist.is_main  # rank 0 alone validates and writes
+    progress = progress and main
     cfg = from_dict(TrainConfig, to_dict(cfg)).validate()
     real, out = Path(real), Path(out)
     synthetic = Path(synthetic) if synthetic is not None else None
@@ -225,34 +245,52 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
 
     # All input checks happen before anything is written.
     has_state = _prepare_run_folder(out, record, resume)
+    dist.barrier()  # every rank has looked at the folder before rank 0 writes into it
     data = build_training_data(real, cfg.scale, synthetic, ratio, cfg.seed, cfg.class_weighting, crop=cfg.crop,
                                crops_per_frame=cfg.crops_per_frame, scale_jitter=cfg.scale_jitter,
                                focus_prob=cfg.focus_prob, weight_power=cfg.class_weight_power)
     val_set = None
-    if (real / "val").is_dir():
+    if (real / "val").is_dir() and main:
         from wastegan.data.loader import SegmentationDataset
 
         val_set = SegmentationDataset(real, "val", cfg.scale, mode="full")
-    else:
+    elif main:
         log.warning("%s has no val split: keeping the final weights (no best-of-epochs selection)", real)
 
     torch.manual_seed(cfg.seed)
     model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights)
     if init_from is not None and not has_state:
         _load_init(model, Path(init_from), cfg)
+    model = model.to(device)
     stride = output_stride(model)
     n = len(data.dataset)
-    batch_size = min(cfg.batch_size, n)
-    # A final batch of one sample breaks BatchNorm in training mode; drop it only in that case.
-    drop_last = n % batch_size == 1 and n > 1
-    steps_per_epoch = n // batch_size if drop_last else -(-n // batch_size)
     loader_gen = torch.Generator().manual_seed(cfg.seed)
-    loader = torch.utils.data.DataLoader(data.dataset, batch_size=batch_size, shuffle=True, drop_last=drop_last,
-                                         generator=loader_gen, num_workers=0)
+    if not dist.enabled:
+        batch_size = min(cfg.batch_size, n)
+        # A final batch of one sample breaks BatchNorm in training mode; drop it only in that case.
+        drop_last = n % batch_size == 1 and n > 1
+        steps_per_epoch = n // batch_size if drop_last else -(-n // batch_size)
+        loader = torch.utils.data.DataLoader(data.dataset, batch_size=batch_size, shuffle=True, drop_last=drop_last,
+                                             generator=loader_gen, num_workers=0)
+        net = model
+    else:
+        world = dist.world_size
+        if n < 2 * world:
+            raise ValueError(f"{n} training patches cannot be shared by {world} processes (at least 2 each)")
+        batch_size = min(cfg.batch_size * world, n)  # the global batch
+        # every rank needs at least 2 samples of a final partial batch (BatchNorm), else it is dropped
+        drop_last = 0 < n % batch_size < 2 * world
+        steps_per_epoch = n // batch_size if drop_last else -(-n // batch_size)
+        sampler = torch.utils.data.RandomSampler(data.dataset, generator=loader_gen)
+        loader = torch.utils.data.DataLoader(data.dataset, num_workers=0, batch_sampler=ShardedBatchSampler(
+            sampler, batch_size, drop_last, dist.rank, world))
+        if dist.rank > 0:  # crops and augmentation from this rank's own stream; rank 0 keeps the seed's
+            torch.manual_seed(rank_seed(cfg.seed, dist.rank))
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
-    criterion = torch.nn.CrossEntropyLoss(weight=torch.from_numpy(data.weights), ignore_index=IGNORE_INDEX)
+    criterion = torch.nn.CrossEntropyLoss(weight=torch.from_numpy(data.weights).to(device), ignore_index=IGNORE_INDEX)
     best = BestWeights()
     history: list[dict[str, Any]] = []
     start_epoch = 0
@@ -262,6 +300,9 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             state = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
             if state.get("format") != TRAIN_STATE_FORMAT:
                 raise ValueError("not a training state")
+            if int(state.get("world_size", 1)) != dist.world_size:
+                raise ValueError(f"it was written by {state.get('world_size', 1)} process(es), this run has "
+                                 f"{dist.world_size}; resume with the same number")
             model.load_state_dict(state["model"])
             optimizer.load_state_dict(state["optimizer"])
             scheduler.load_state_dict(state["scheduler"])
@@ -270,11 +311,12 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         best.load_state_dict(state["best"])
         history = list(state["history"])
         start_epoch = int(state["epoch"])
-        torch.set_rng_state(state["torch_rng"])
+        torch.set_rng_state(state["torch_rng"] if not dist.enabled else state["rank_torch_rng"][dist.rank])
+        set_rng_states(state.get("device_rng", [{}] * dist.world_size)[dist.rank], device)
         loader_gen.set_state(state["loader_rng"])
         if progress:
             tqdm.write(f"resuming {out} after epoch {start_epoch}/{cfg.epochs}")
-    else:
+    elif main:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "run.json", record)
         save_yaml(cfg, out / "config.yaml")
@@ -303,32 +345,48 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             images, masks = batch["image"], batch["mask"]
             if cfg.augment:
                 images, masks = augment_batch(images, masks)
-            if (masks != IGNORE_INDEX).any():
-                loss = criterion(model(normalize(images, IMAGENET_MEAN, IMAGENET_STD)), masks)
-                if not torch.isfinite(loss):
+            images, masks = images.to(device), masks.to(device)
+            labeled = (masks != IGNORE_INDEX).any()
+            # with W > 1 every rank takes part in every step (an all-ignore share adds a zero gradient)
+            if labeled or dist.enabled:
+                with torch.autocast(device.type, dtype=AMP_DTYPE, enabled=amp):
+                    logits = net(normalize(images, IMAGENET_MEAN, IMAGENET_STD))
+                loss = criterion(logits.float(), masks) if labeled else logits.float().sum() * 0.0
+                value = dist.mean_floats({"loss": loss.item()}, device)["loss"] if dist.enabled else None
+                if not (torch.isfinite(loss) if value is None else math.isfinite(value)):
                     raise FloatingPointError(f"{out}: loss became {loss.item()} at epoch {epoch + 1}; the last good "
                                              f"state is {out / 'last.pt'} (try a lower lr)")
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
-                losses.append(loss.item())
+                losses.append(loss.item() if value is None else value)
             scheduler.step()  # also on an all-ignore batch, so the schedule length stays exact
         val = validate(model, val_set, stride) if val_set is not None else None
         val_miou = val["miou"] if val is not None else None
-        improved = best.offer(val_miou, model, epoch + 1)
+        improved = best.offer(val_miou, model, epoch + 1) if main else False
         entry = {"epoch": epoch + 1, "loss": sum(losses) / max(len(losses), 1), "val_miou": val_miou,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0, "best": improved}
         history.append(entry)
         if improved:
             write_best()
-        torch_save(out / "last.pt", {
-            "format": TRAIN_STATE_FORMAT, "epoch": epoch + 1, "model": model.state_dict(),
-            "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "best": best.state_dict(),
-            "history": history, "torch_rng": torch.get_rng_state(), "loader_rng": loader_gen.get_state(),
-        })
-        write_json(out / "history.json", history)
+        extra = {}
+        if dist.enabled or device.type == "cuda":  # every rank's random state (a single CPU process: as before)
+            ranks = dist.gather({"torch": torch.get_rng_state(), **rng_states(device)})
+            extra = {"world_size": dist.world_size, "rank_torch_rng": [r["torch"] for r in ranks],
+                     "device_rng": [{k: v for k, v in r.items() if k != "torch"} for r in ranks]}
+        if main:
+            torch_save(out / "last.pt", {
+                "format": TRAIN_STATE_FORMAT, "epoch": epoch + 1, "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "best": best.state_dict(),
+                "history": history, "torch_rng": torch.get_rng_state(), "loader_rng": loader_gen.get_state(),
+                **extra,
+            })
+            write_json(out / "history.json", history)
         epochs.set_postfix(loss=f"{entry['loss']:.3f}", val_miou="-" if val_miou is None else f"{val_miou:.3f}")
 
+    if not main:  # rank 0 calibrates and writes the summary; the others return it
+        dist.barrier()
+        return json.loads((out / "summary.json").read_text())
     if not (out / "best.pt").is_file() and best.state is not None:
         write_best()
     calibration = None
@@ -354,6 +412,8 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         "train_seconds": sum(h["seconds"] for h in history),
         "data": provenance["data"], "seed": cfg.seed,
         "format": CHECKPOINT_FORMAT,
+        "device": str(device), "amp": amp, "world_size": dist.world_size, "batch_per_rank": cfg.batch_size,
     }
     write_json(out / "summary.json", summary)
+    dist.barrier()
     return summary

@@ -1,0 +1,179 @@
+"""Independent runs as Ray tasks with a GPU request: the cells of a segmenter sweep, and GAN runs.
+
+Each task asks for ``num_gpus`` GPUs (a fraction shares one; 0 runs on CPUs) and one CPU; Ray places the
+tasks on the GPUs of the machine, or of the cluster at ``address``, and gives each its GPUs through
+CUDA_VISIBLE_DEVICES, so a task's ``device="auto"`` is its own GPU. Tasks run with one torch thread and
+write their run folders themselves: on a cluster the output folders must be on a file system every
+node shares. Ray is optional (``pip install 'wastegan[ray]'``); nothing here imports it until used.
+
+    runs = [GanRun(out="runs/wastegan", data="data/plant", preset="wastegan", steps=160_000), ...]
+    train_gan_runs(runs, gpus_per_run=1)               # every run at once on the GPUs Ray has
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray executor needs Ray: pip install 'wastegan[ray]'") from None
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None = None) -> Iterator[Any]:
+    """Ray, initialised here (and shut down after) unless this process already is connected."""
+    ray = import_ray()
+    owns = not ray.is_initialized()
+    if owns:
+        # the workers import this package from where the driver does (a checkout that is not installed, too)
+        here = str(Path(__file__).resolve().parent.parent)
+        env = {**WORKER_ENV, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
+    try:
+        yield ray
+    finally:
+        if owns:
+            ray.shutdown()
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _wait_all(ray, refs: dict[Any, Any]) -> Iterator[tuple[Any, Any]]:
+    """(key, result) as the tasks finish; a failed task cancels the others and raises its error."""
+    pending = list(refs)
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield refs[ref], ray.get(ref)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+
+
+# --- sweep cells ------------------------------------------------------------------------------------
+
+
+def _cell_task(cfg: dict, cell: dict, out: str, real: str, sources: dict, tests: dict, finetune: bool, device: str,
+               after: Any = None) -> dict:
+    """One sweep cell in a Ray worker (``after``: the real-only cell it starts from, already finished)."""
+    from wastegan.config import from_dict
+    from wastegan.seg.sweep import Cell, run_cell
+    from wastegan.seg.train import TrainConfig
+
+    _one_thread()
+    return run_cell(from_dict(TrainConfig, cfg), Cell(**cell), Path(out), Path(real),
+                    {k: Path(v) for k, v in sources.items()}, {k: Path(v) for k, v in tests.items()}, finetune,
+                    progress=False, device=device)
+
+
+def run_cells_on_ray(cfg, todo: list, total: int, out: Path, real: Path, sources: dict[str, Path],
+                     tests: dict[str, Path], finetune: bool, device: str = "auto", gpus_per_cell: float = 1.0,
+                     address: str | None = None) -> Iterator[tuple[int, dict]]:
+    """Run ``todo`` ([(plan index, Cell)]) as Ray tasks; yield (plan index, test.json) as they finish."""
+    from wastegan.config import to_dict
+    from wastegan.seg.sweep import REAL_ONLY
+
+    with ray_session(address) as ray:
+        task = ray.remote(num_gpus=gpus_per_cell, num_cpus=1, max_retries=0)(_cell_task)
+        common = dict(cfg=to_dict(cfg), out=str(out), real=str(real), sources={k: str(v) for k, v in sources.items()},
+                      tests={k: str(v) for k, v in tests.items()}, finetune=finetune, device=device)
+        base: dict[tuple, Any] = {}
+        refs: dict[Any, tuple[int, Any]] = {}
+        # real-only cells first: a fine-tuned cell takes its real-only cell's result as an argument, so Ray
+        # starts it when that one has finished
+        for index, cell in sorted(todo, key=lambda item: (item[1].source != REAL_ONLY, item[0])):
+            key = (cell.arch, cell.encoder, cell.seed)
+            after = base.get(key) if finetune and cell.ratio > 0 else None
+            ref = task.remote(cell=dataclasses.asdict(cell), after=after, **common)
+            if cell.source == REAL_ONLY:
+                base[key] = ref
+            refs[ref] = (index, cell)
+        print(f"ray: {len(refs)} cell(s) submitted, {gpus_per_cell:g} GPU(s) each; cluster has "
+              f"{ray.cluster_resources().get('GPU', 0):g} GPU(s), {ray.cluster_resources().get('CPU', 0):g} CPU(s)")
+        for (index, cell), result in _wait_all(ray, refs):
+            print(f"[{index + 1}/{total}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed} "
+                  f"done on {result.get('device')}")
+            yield index, result
+
+
+# --- GAN runs ---------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class GanRun:
+    """One ``wastegan gan train`` run: continued from OUT/checkpoint.pt when there is one."""
+
+    out: str
+    data: str
+    steps: int
+    preset: str = "wastegan"
+    seed: int = 0
+    unlabeled: str | None = None
+    kid_features: str | None = None
+    overrides: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)  # e.g. {"train": {...}}
+
+
+def train_gan_run(run: GanRun | dict, device: str = "auto", amp: bool = False, progress: bool = True) -> dict:
+    """Train (or continue) one GAN run on ``device``; returns its summary.json content."""
+    from wastegan.config import to_dict
+    from wastegan.gan.config import load_preset
+    from wastegan.gan.train import CHECKPOINT_NAME, GanTrainer
+
+    run = run if isinstance(run, GanRun) else GanRun(**run)
+    cfg = load_preset(run.preset, run.overrides)
+    if (Path(run.out) / CHECKPOINT_NAME).is_file():
+        trainer = GanTrainer.resume(run.out, run.data, run.unlabeled, progress=progress, device=device, amp=amp)
+        if to_dict(trainer.cfg) != to_dict(cfg):
+            raise ValueError(f"{Path(run.out) / CHECKPOINT_NAME}: its config differs from the run's "
+                             f"({run.preset} with {run.overrides}); use another out")
+    else:
+        trainer = GanTrainer(cfg, run.data, run.out, run.seed, run.unlabeled, progress, run.kid_features,
+                             device=device, amp=amp)
+    return trainer.train(run.steps)
+
+
+def _gan_task(run: dict, device: str, amp: bool) -> dict:
+    _one_thread()
+    return train_gan_run(run, device, amp, progress=False)
+
+
+def train_gan_runs(runs: list[GanRun | dict], executor: str = "ray", gpus_per_run: float = 1.0,
+                   address: str | None = None, device: str = "auto", amp: bool = False) -> list[dict]:
+    """Train every run: one after another (``executor="local"``) or as Ray tasks with ``gpus_per_run`` GPUs
+    each; returns their summaries in the order of ``runs``."""
+    runs = [r if isinstance(r, GanRun) else GanRun(**r) for r in runs]
+    outs = [str(Path(r.out).resolve()) for r in runs]
+    if len(set(outs)) != len(outs):
+        raise ValueError("two GAN runs share an out folder")
+    if executor == "local":
+        if address is not None:
+            raise ValueError("--address only applies to --executor ray")
+        return [train_gan_run(r, device, amp) for r in runs]
+    if executor != "ray":
+        raise ValueError(f"executor must be 'local' or 'ray', got {executor!r}")
+    if not gpus_per_run >= 0:
+        raise ValueError(f"gpus_per_run must be >= 0, got {gpus_per_run}")
+    with ray_session(address) as ray:
+        task = ray.remote(num_gpus=gpus_per_run, num_cpus=1, max_retries=0)(_gan_task)
+        refs = {task.remote(dataclasses.asdict(r), device, amp): i for i, r in enumerate(runs)}
+        summaries: dict[int, dict] = {}
+        for i, summary in _wait_all(ray, refs):
+            print(f"gan run {runs[i].out}: {summary['steps']} steps on {summary.get('device')}")
+            summaries[i] = summary
+    return [summaries[i] for i in range(len(runs))]
