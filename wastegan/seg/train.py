@@ -225,6 +225,17 @@ def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
     model.load_state_dict(ckpt["state_dict"])
 
 
+def _has_unused_parameters(model: torch.nn.Module, crop: int) -> bool:
+    """Whether some parameter gets no gradient (e.g. efficientnet's unused head), which DDP must be told.
+    Probed on a copy in eval mode (no batch statistics change, no random numbers drawn)."""
+    import copy
+
+    probe = copy.deepcopy(model).eval()
+    device = next(probe.parameters()).device
+    probe(torch.zeros(1, 3, crop, crop, device=device)).float().sum().backward()
+    return any(p.grad is None for p in probe.parameters() if p.requires_grad)
+
+
 def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.PathLike,
                     synthetic: str | os.PathLike | None = None, ratio: float = 0.0, resume: bool = False,
                     init_from: str | os.PathLike | None = None, progress: bool = True,
@@ -286,7 +297,8 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             sampler, batch_size, drop_last, dist.rank, world))
         if dist.rank > 0:  # crops and augmentation from this rank's own stream; rank 0 keeps the seed's
             torch.manual_seed(rank_seed(cfg.seed, dist.rank))
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None)
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None,
+                                                        find_unused_parameters=_has_unused_parameters(model, cfg.crop))
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
