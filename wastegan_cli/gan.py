@@ -110,6 +110,36 @@ def _train(data, preset, steps, out, resume, resolution, scale, kid_features, se
         wrote("curves", out / "training.png")
 
 
+@app.command("train-many")
+@user_errors
+def train_many(
+    plan: Path = typer.Option(..., "--plan", help="YAML with `runs:`, a list of {out, data, steps, preset, seed, "
+                                                  "unlabeled, kid_features, overrides} (wastegan.remote.GanRun)."),
+    executor: str = typer.Option("ray", "--executor", help="ray (every run a Ray task) or local (one after another)."),
+    gpus_per_run: float = typer.Option(1.0, "--gpus-per-run", help="GPUs each Ray task asks for (0 = CPU)."),
+    address: str | None = typer.Option(None, "--address", help="A Ray cluster (default: a local Ray)."),
+    device: str = typer.Option("auto", "--device", help=DEVICE_HELP + " In a Ray task auto is the task's GPU."),
+    amp: bool = typer.Option(False, "--amp", help=AMP_HELP),
+) -> None:
+    """Several GAN runs at once, as Ray tasks spread over the GPUs of a machine or cluster (each continues
+    its checkpoint when it has one)."""
+    import yaml
+
+    from wastegan.remote import GanRun, train_gan_runs
+
+    if not plan.is_file():
+        raise FileNotFoundError(f"--plan: {plan} not found")
+    runs = (yaml.safe_load(plan.read_text()) or {}).get("runs")
+    if not isinstance(runs, list) or not runs:
+        raise ValueError(f"{plan}: expected `runs:` with a list of runs")
+    try:
+        runs = [GanRun(**r) for r in runs]
+    except TypeError as err:
+        raise ValueError(f"{plan}: {err} (keys: {', '.join(GanRun.__dataclass_fields__)})") from None
+    for summary in train_gan_runs(runs, executor, gpus_per_run, address, device, amp):
+        wrote("checkpoint", summary["checkpoint"])
+
+
 @app.command("generate")
 @user_errors
 def generate(
