@@ -64,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--models", nargs="*", help="ARCH:ENCODER pairs (default: the paper's eight)")
     parser.add_argument("--frames", type=int, default=100, help="training frames (default 100)")
     parser.add_argument("--scale", type=int, default=None, help="override the default preset's scale")
+    parser.add_argument("--crop", type=int, default=None, help="override the default preset's training crop")
     parser.add_argument("--epochs", type=int, default=2, help="epochs to run; the last one is timed")
     parser.add_argument("--runs", type=int, default=10, help="timed inference calls per model")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (the machine has 2 cores)")
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_seg_") as tmp:
         data = write_toy_dataset(Path(tmp) / "toy", {"train": args.frames}, width=640, height=480, objects=6)
         for arch, encoder in models:
-            cfg = load_preset("default", arch=arch, encoder=encoder, scale=args.scale, epochs=args.epochs)
+            cfg = load_preset("default", arch=arch, encoder=encoder, scale=args.scale, crop=args.crop,
+                              epochs=args.epochs)
             run = Path(tmp) / model_slug(arch, encoder)
             summary = train_segmenter(cfg, data, run, progress=False, device=device)
             history = json.loads((run / "history.json").read_text())

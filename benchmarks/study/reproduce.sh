@@ -14,6 +14,12 @@
 #   SCALE=full  WORK=out/study       bash benchmarks/study/reproduce.sh   # the study as specified (~2 CPU-days)
 #   SCALE=cpu   WORK=out/study_cpu   bash benchmarks/study/reproduce.sh   # the 2-core budget behind docs/RESULTS.md
 #   SCALE=quick WORK=/tmp/study_quick bash benchmarks/study/reproduce.sh  # minutes; writes $WORK/docs/
+#   SCALE=gpu   WORK=out/study_gpu   bash benchmarks/study/reproduce.sh   # the paper's 256², 160 k steps, on CUDA
+#
+# SCALE=gpu first measures the GPU (benchmarks/bench_gan.py --device cuda, unless $BENCH_GAN_JSON exists) and
+# prints the expected time of every stage (benchmarks/study/project_gpu.py). GPUS > 1 trains the GANs as Ray
+# tasks, one GPU each (wastegan gan train-many), and spreads the sweep cells over the GPUs (seg sweep
+# --executor ray); NPROC > 1 instead trains each GAN on NPROC GPUs with torchrun (global batch GAN_BATCH).
 #
 # Every variable below can be set in the environment to override its scale default. Every step resumes:
 # re-running after an interruption continues where it stopped (renders skip complete frames, GAN training
@@ -44,8 +50,20 @@ case "$SCALE" in
   quick) : "${SEG_SCALE:=32}" "${CROP:=32}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
            "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;
-  *) echo "SCALE must be 'full', 'cpu' or 'quick', got '$SCALE'" >&2; exit 2 ;;
+  # gpu: the paper's setting on CUDA GPUs: 256² patches of frames at short side 256, 160 k GAN steps at
+  # batch 8 (GAN_STEPS=40000 runs a quarter of them), all ratios up to 25 at three seeds, the paper presets.
+  gpu)   : "${SEG_SCALE:=256}" "${CROP:=256}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=160000}" "${GAN_BATCH:=8}" \
+           "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" \
+           "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" \
+           "${WORK:=out/study_gpu}" "${THREADS:=2}" "${WORKERS:=2}" "${CHECKPOINT_EVERY:=2000}" \
+           "${DEVICE:=cuda}" ;;
+  *) echo "SCALE must be 'full', 'cpu', 'quick' or 'gpu', got '$SCALE'" >&2; exit 2 ;;
 esac
+: "${DEVICE:=cpu}"                            # --device of GAN training, generation and the sweep (cpu: as measured)
+: "${GPUS:=1}"                                # > 1: GANs and sweep cells as Ray tasks over that many GPUs
+: "${NPROC:=1}"                               # > 1: each GAN trained by torchrun on NPROC GPUs (GAN_BATCH global)
+: "${GPUS_PER_CELL:=1}"                       # GPUs per sweep cell / GAN run with GPUS > 1 (0.5: two per GPU)
+: "${BENCH_GAN_JSON:=$WORK/bench_gan_$DEVICE.json}"
 : "${DOCS:=$WORK/docs}"                       # quick runs never touch the repository's docs/
 if [ "$GAN_SUFFIX" = _cpu ]; then : "${GANS:=wastegan semanticgan no_limc no_genxl no_guard}"
 else : "${GANS:=wastegan semanticgan no_limc no_genxl}"; fi
@@ -60,7 +78,7 @@ else : "${GANS:=wastegan semanticgan no_limc no_genxl}"; fi
 # ratio and seed. Cells shared by groups (the real-only ones) train once.
 : "${SWEEP_PLAN:=${GANS// /,}:$RATIOS:$SEEDS}"
 # Where the robot segmenters are shipped as the demo's models (empty: not shipped).
-if [ "$SCALE" = quick ]; then : "${SHIP:=}"; else : "${SHIP:=models/segmenters}"; fi
+if [ "$SCALE" = quick ] || [ "$SCALE" = gpu ]; then : "${SHIP:=}"; else : "${SHIP:=models/segmenters}"; fi
 : "${UNTIL:=report}"                          # gans / sweep: stop after that stage (split a run across jobs)
 export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
 
@@ -100,7 +118,7 @@ write_json(sys.argv[1], {
     "synthetic_pairs": $N_GEN, "ratios": [float(r) for r in "$RATIOS".split(",")],
     "seeds": [int(s) for s in "$SEEDS".split(",")], "seed": $SEED, "seg_preset": "$SEG_PRESET",
     "seg_epochs": $EPOCHS, "trial_runs": $RUNS, "paper_only_runs": $PAPER_ONLY_RUNS, "kid_n": $KID_N,
-    "threads": $THREADS, "workers": $WORKERS,
+    "threads": $THREADS, "workers": $WORKERS, "device": "$DEVICE", "gpus": $GPUS, "nproc": $NPROC,
     "sweep_plan": [{"sources": g.split(":")[0].split(","), "ratios": [float(r) for r in g.split(":")[1].split(",")],
                     "seeds": [int(s) for s in g.split(":")[2].split(",")]} for g in "$SWEEP_PLAN".split()],
     "gan_train_overrides": {k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"),
@@ -108,6 +126,19 @@ write_json(sys.argv[1], {
     "command": "SCALE=$SCALE WORK=$WORK bash benchmarks/study/reproduce.sh",
 })
 EOF
+
+# --- 0. the GPU projection: expected time per stage from measured GPU step times ----------------------
+if [ "$SCALE" = gpu ]; then
+  if [ ! -f "$BENCH_GAN_JSON" ]; then
+    gan_presets=$(for g in $GANS; do printf '%s,' "$g$GAN_SUFFIX"; done)
+    $PY benchmarks/bench_gan.py --device "$DEVICE" --presets "${gan_presets%,}" --train-resolution "$CROP" \
+        --batch "$GAN_BATCH" --train-steps 5 --json "$BENCH_GAN_JSON" > "$WORK/logs/bench_gan.log" \
+      || echo "no GPU measurement: bench_gan.py --device $DEVICE failed (see $WORK/logs/bench_gan.log)" >&2
+  fi
+  $PY benchmarks/study/project_gpu.py --study "$WORK/study.json" --gan-json "$BENCH_GAN_JSON" \
+      ${BENCH_SEG_JSON:+--seg-json "$BENCH_SEG_JSON"} --gpus "$GPUS" --json "$WORK/projection.json" \
+    | tee "$WORK/projection.md"
+fi
 
 # --- 1. data ----------------------------------------------------------------------------------------
 stage render_plant_train $WG data render --domain plant --split train --n "$N_TRAIN" --seed "$SEED" --out "$PLANT"
@@ -130,20 +161,28 @@ EOF
 sweep() {  # SOURCES RATIOS SEEDS (comma lists)
   local sources=() name
   for name in ${1//,/ }; do sources+=(--synthetic "$name=$WORK/synthetic/$name"); done
+  local spread=(); [ "$GPUS" -gt 1 ] && spread=(--executor ray --gpus-per-cell "$GPUS_PER_CELL")
   $WG seg sweep --real "$PLANT" "${sources[@]}" --ratios "$2" --seeds "$3" --test "lab=$LAB" \
-      --preset "$SEG_YAML" --threads "$THREADS" --out "$SWEEP"
+      --preset "$SEG_YAML" --threads "$THREADS" --out "$SWEEP" --device "$DEVICE" "${spread[@]}"
 }
 stage sweep_real_only sweep "" 0 "$FIRST_SEED"
 FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n 1)
 
 # --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
+if [ $((GAN_BATCH % NPROC)) -ne 0 ]; then echo "GAN_BATCH=$GAN_BATCH is not a multiple of NPROC=$NPROC" >&2; exit 2; fi
+GAN_RANK_BATCH=$((GAN_BATCH / NPROC))        # train.batch_size is per process under torchrun
+PLAN=$WORK/presets/gan_runs.yaml; echo "runs:" > "$PLAN"
+generate() {  # NAME
+  stage "gan_generate_$1" $WG gan generate --checkpoint "$WORK/gan/$1/checkpoint.pt" --n "$N_GEN" \
+      --out "$WORK/synthetic/$1" --seed "$SEED" --device "$DEVICE"
+}
 for gan in $GANS; do
   preset=$WORK/presets/gan_$gan.yaml   # the named preset at the study's scale and patch size
   $PY - "$gan" "$preset" <<EOF
 import sys
 from wastegan.config import save_yaml
 from wastegan.gan.config import load_preset
-train = {"batch_size": $GAN_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
+train = {"batch_size": $GAN_RANK_BATCH, "checkpoint_every": $CHECKPOINT_EVERY,
          "sample_every": int("$GAN_SAMPLE_EVERY" or max($CHECKPOINT_EVERY, $GAN_STEPS // 4))}
 train.update({k: float(v) for k, v in (("lr_g", "$GAN_LR"), ("lr_d", "$GAN_LR"), ("lr_mapping", "$GAN_LR_MAPPING"),
                                        ("ema_decay", "$GAN_EMA")) if v})
@@ -153,15 +192,25 @@ EOF
   run=$WORK/gan/$gan
   done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
 print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
+  unlabeled=""; [ "$gan" = semanticgan ] && unlabeled="--unlabeled $WORK/data/plant_unlabeled"
+  if [ "$GPUS" -gt 1 ]; then  # trained below, all at once as Ray tasks
+    printf '  - {out: "%s", data: "%s", steps: %s, preset: "%s", seed: %s, kid_features: "%s"%s}\n' "$run" "$PLANT" \
+      "$GAN_STEPS" "$preset" "$SEED" "$FEATURES" "${unlabeled:+, unlabeled: \"$WORK/data/plant_unlabeled\"}" >> "$PLAN"
+    continue
+  fi
   if [ "$done_steps" -lt "$GAN_STEPS" ]; then
     resume=""; [ -f "$run/checkpoint.pt" ] && resume="--resume"
-    unlabeled=""; [ "$gan" = semanticgan ] && unlabeled="--unlabeled $WORK/data/plant_unlabeled"
-    stage "gan_train_$gan" $WG gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
-        --seed "$SEED" --kid-features "$FEATURES" --threads "$THREADS" $resume $unlabeled
+    if [ "$NPROC" -gt 1 ]; then train=("${TORCHRUN:-.venv/bin/torchrun}" --standalone --nproc_per_node "$NPROC" -m wastegan_cli)
+    else read -ra train <<< "$WG"; fi
+    stage "gan_train_$gan" "${train[@]}" gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
+        --seed "$SEED" --kid-features "$FEATURES" --threads "$THREADS" --device "$DEVICE" $resume $unlabeled
   fi
-  stage "gan_generate_$gan" $WG gan generate --checkpoint "$run/checkpoint.pt" --n "$N_GEN" \
-      --out "$WORK/synthetic/$gan" --seed "$SEED"
+  generate "$gan"
 done
+if [ "$GPUS" -gt 1 ]; then
+  stage gan_train_all $WG gan train-many --plan "$PLAN" --executor ray --gpus-per-run "$GPUS_PER_CELL" --device "$DEVICE"
+  for gan in $GANS; do generate "$gan"; done
+fi
 [ "$UNTIL" = gans ] && exit 0
 
 # --- 4. GAN quality: KID vs plant test, plus the real-train reference --------------------------------
