@@ -107,7 +107,8 @@ class DistContext:
             offset += n
 
     def mean_floats(self, values: dict[str, float], device: torch.device | str = "cpu") -> dict[str, float]:
-        """The mean of each value over the ranks (the same keys on every rank)."""
+        """The mean of each value over the ranks (the same keys on every rank); ``device`` is where the
+        collective runs (the training device: nccl reduces CUDA tensors only)."""
         if not self.enabled or not values:
             return values
         keys = list(values)  # the same order on every rank: the same code built the dict

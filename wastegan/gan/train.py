@@ -344,7 +344,8 @@ class GanTrainer:
         return diff_augment(x, self.augment) if self.augment else x
 
     def _check_finite(self, losses: dict[str, torch.Tensor], phase: str) -> None:
-        values = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()})  # every rank stops together
+        # the mean over the ranks, so that every rank stops together
+        values = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()}, self.device)
         bad = {k: v for k, v in values.items() if not math.isfinite(v)}
         if bad:
             where = (f"{self.checkpoint_path} (step {self.last_checkpoint_step})" if self.last_checkpoint_step
@@ -491,7 +492,7 @@ class GanTrainer:
         losses = {"d_rgb": loss_d_rgb, "d_seg": loss_d_seg, **terms,
                   "D_rgb_real": d_real_rgb.mean(), "D_rgb_fake": d_fake_rgb.mean(),
                   "D_seg_real": d_real_seg.mean(), "D_seg_fake": d_fake_seg.mean(), "clipped": clipped}
-        self.last_losses = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()})
+        self.last_losses = self.dist.mean_floats({k: float(v.detach()) for k, v in losses.items()}, self.device)
         return self.last_losses
 
     def ema_beta(self) -> float:
