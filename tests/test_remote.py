@@ -68,6 +68,8 @@ def test_gan_runs_as_ray_tasks(local_ray, tmp_path):
     assert all((tmp_path / f"gan{s}" / "checkpoint.pt").is_file() for s in (0, 1))
     with pytest.raises(ValueError, match="share an out folder"):
         train_gan_runs([runs[0], runs[0]], executor="ray", gpus_per_run=0)
+    with pytest.raises(ValueError, match=r"--gpus-per-run 1: the Ray cluster has 0 GPU\(s\)"):
+        train_gan_runs(runs, executor="ray", gpus_per_run=1)
 
 
 def test_cli_train_many_local_and_bad_plans(tmp_path):

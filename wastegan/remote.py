@@ -53,6 +53,14 @@ def _one_thread() -> None:
     torch.set_num_threads(1)
 
 
+def _check_gpus(ray, per_task: float, option: str) -> None:
+    """A task asking for more GPUs than the cluster has would wait forever: say so instead."""
+    have = float(ray.cluster_resources().get("GPU", 0))
+    if per_task > have:
+        raise ValueError(f"{option} {per_task:g}: the Ray cluster has {have:g} GPU(s), so no task could start; "
+                         f"use {option} 0 to run on CPUs")
+
+
 def _wait_all(ray, refs: dict[Any, Any]) -> Iterator[tuple[Any, Any]]:
     """(key, result) as the tasks finish; a failed task cancels the others and raises its error."""
     pending = list(refs)
@@ -90,6 +98,7 @@ def run_cells_on_ray(cfg, todo: list, total: int, out: Path, real: Path, sources
     from wastegan.seg.sweep import REAL_ONLY
 
     with ray_session(address) as ray:
+        _check_gpus(ray, gpus_per_cell, "--gpus-per-cell")
         task = ray.remote(num_gpus=gpus_per_cell, num_cpus=1, max_retries=0)(_cell_task)
         common = dict(cfg=to_dict(cfg), out=str(out), real=str(real), sources={k: str(v) for k, v in sources.items()},
                       tests={k: str(v) for k, v in tests.items()}, finetune=finetune, device=device)
@@ -170,6 +179,7 @@ def train_gan_runs(runs: list[GanRun | dict], executor: str = "ray", gpus_per_ru
     if not gpus_per_run >= 0:
         raise ValueError(f"gpus_per_run must be >= 0, got {gpus_per_run}")
     with ray_session(address) as ray:
+        _check_gpus(ray, gpus_per_run, "--gpus-per-run")
         task = ray.remote(num_gpus=gpus_per_run, num_cpus=1, max_retries=0)(_gan_task)
         refs = {task.remote(dataclasses.asdict(r), device, amp): i for i, r in enumerate(runs)}
         summaries: dict[int, dict] = {}
