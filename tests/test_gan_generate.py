@@ -133,7 +133,7 @@ def test_cli_generate(checkpoint, tmp_path):
 
 def test_raw_weights_generate_the_training_generators_samples(checkpoint, tmp_path):
     ema = generate_dataset(checkpoint, 3, tmp_path / "ema", seed=1, progress=False)["root"]
-    raw = generate_dataset(checkpoint, 3, tmp_path / "raw", seed=1, progress=False, weights="raw")["root"]
+    generate_dataset(checkpoint, 3, tmp_path / "raw", seed=1, progress=False, weights="raw")
     assert json.loads((tmp_path / "raw" / "meta.json").read_text())["generation"]["generator"] == "raw"
     a, b = _pairs(tmp_path / "ema"), _pairs(tmp_path / "raw")
     assert any(not np.array_equal(a[k][0], b[k][0]) for k in a)  # other weights, other images
