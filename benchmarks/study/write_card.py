@@ -136,7 +136,7 @@ def commands_for(run: Path) -> list[str]:
         train = (f"wastegan gan train --data {gan_summary['data_root']} --preset {gan_summary['preset']} --steps "
                  f"{gan_summary['steps']} --seed {gan_summary['seed']}{extra} --out {gan_run}")
         commands += [train, f"wastegan gan generate --checkpoint {gen['checkpoint']} --n {gen['n']} --seed "
-                            f"{gen['seed']} --out {data['synthetic']}"]
+                            f"{gen['seed']} --weights {gen.get('generator', 'ema')} --out {data['synthetic']}"]
     synthetic = f" --synthetic {data['synthetic']} --ratio {data['ratio']:g}" if data.get("synthetic") else ""
     commands.append(f"wastegan seg train --real {data['real']}{synthetic} --seed {config['seed']} --out {run}")
     return commands
