@@ -29,7 +29,7 @@ import torch
 from wastegan.atomic import save_figure, write_text
 from wastegan.classes import CLASS_NAMES, NUM_CLASSES
 from wastegan.data.layout import SPLITS, split_dir
-from wastegan.gan.sampling import module_device, sample_inputs
+from wastegan.gan.sampling import MaskTally, module_device, sample_inputs
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "training.png"
@@ -88,7 +88,7 @@ class TrainingMonitor:
         self._window = {}
         n = max(self.n_latents, self.kid_samples) if self.features is not None else self.n_latents
         indices = list(range(MONITOR_SAMPLE_OFFSET, MONITOR_SAMPLE_OFFSET + n))
-        images, counts, conf_sum, clipped, pixels = [], torch.zeros(NUM_CLASSES, dtype=torch.float64), 0.0, 0.0, 0
+        images, tally, clipped = [], MaskTally(NUM_CLASSES), 0.0
         for start in range(0, len(indices), 32):
             chunk = indices[start:start + 32]
             z, noise = sample_inputs(g_ema, self.seed, chunk, device=module_device(g_ema))
@@ -96,19 +96,15 @@ class TrainingMonitor:
             images.append(to_uint8_image(rgb))
             if start < self.n_latents:
                 take = min(len(chunk), self.n_latents - start)
-                probs = torch.softmax(logits[:take], 1)
-                conf, labels = probs.max(1)
-                counts += torch.bincount(labels.flatten(), minlength=NUM_CLASSES).double().cpu()
-                conf_sum += float(conf.sum())
+                tally.update(logits[:take])
                 clipped += float((rgb[:take].abs() > 1.0).float().sum())
-                pixels += labels.numel()
-        shares = (counts / counts.sum()).tolist()
+        shares = tally.shares()
         record.update({f"shares/{name}": shares[i] for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES])})
         record.update({f"real_shares/{k}": v for k, v in self.real_shares.items()})
         record["contaminant_share"] = float(1.0 - shares[0])
         record["real_contaminant_share"] = float(1.0 - self.real_shares[CLASS_NAMES[0]])
-        record["mean_max_prob"] = conf_sum / max(pixels, 1)
-        record["clipped_fraction"] = clipped / max(pixels * 3, 1)
+        record["mean_max_prob"] = tally.mean_max_prob()
+        record["clipped_fraction"] = clipped / max(tally.pixels * 3, 1)
         if self.features is not None:
             from wastegan.gan.quality import kernel_inception_distance, normalize_features
 

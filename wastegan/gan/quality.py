@@ -205,25 +205,19 @@ def generator_mask_statistics(checkpoint: str | os.PathLike, n: int, seed: int, 
     top-class probability (``--min-confidence`` blanks pixels below its value)."""
     from wastegan.classes import CLASS_NAMES, NUM_CLASSES
     from wastegan.gan.generate import load_generator
-    from wastegan.gan.sampling import sample_inputs
+    from wastegan.gan.sampling import MaskTally, sample_inputs
 
     g, _, info = load_generator(checkpoint, ema=ema)
-    counts = torch.zeros(NUM_CLASSES, dtype=torch.float64)
-    conf_sum, below_half, pixels = 0.0, 0.0, 0
+    tally = MaskTally(NUM_CLASSES)
     for start in range(0, n, batch):
         z, noise = sample_inputs(g, seed, list(range(start, min(n, start + batch))))
-        _, logits = g(z, mixing_prob=0.0, noise=noise)
-        conf, labels = torch.softmax(logits, 1).max(1)
-        counts += torch.bincount(labels.flatten(), minlength=NUM_CLASSES).double()
-        conf_sum += float(conf.double().sum())
-        below_half += float((conf < 0.5).sum())
-        pixels += labels.numel()
-    shares = (counts / counts.sum()).tolist()
+        tally.update(g(z, mixing_prob=0.0, noise=noise)[1])
+    shares = tally.shares()
     result = {"n": n, "seed": seed, "step": info["step"], "generator": "ema" if ema else "raw",
               "shares": {name: shares[i] for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES])},
               "contaminant_share": 1.0 - shares[0],
-              "classes_present": [name for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES]) if counts[i] > 0],
-              "mean_max_prob": conf_sum / pixels, "fraction_below_0.5": below_half / pixels}
+              "classes_present": [name for i, name in enumerate(CLASS_NAMES[:NUM_CLASSES]) if tally.counts[i] > 0],
+              "mean_max_prob": tally.mean_max_prob(), "fraction_below_0.5": tally.below_half / tally.pixels}
     if real_root is not None:
         from wastegan.data.stats import class_frequencies
 

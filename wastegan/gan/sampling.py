@@ -64,3 +64,28 @@ def render_samples(generator: Generator, seed: int, indices: list[int], min_conf
     z, noise = sample_inputs(generator, seed, indices, device=module_device(generator))
     rgb, logits = generator(z, mixing_prob=0.0, noise=noise)
     return to_uint8_image(rgb), to_label_mask(logits, min_confidence)
+
+
+class MaskTally:
+    """Running argmax class counts and top-class probabilities of generated mask logits."""
+
+    def __init__(self, num_classes: int):
+        self.counts = torch.zeros(num_classes, dtype=torch.float64)
+        self.confidence_sum = 0.0
+        self.below_half = 0
+        self.pixels = 0
+
+    def update(self, logits: torch.Tensor) -> None:
+        """Add (B, C, H, W) mask logits."""
+        conf, labels = torch.softmax(logits, 1).max(1)
+        self.counts += torch.bincount(labels.flatten(), minlength=len(self.counts)).double().cpu()
+        self.confidence_sum += float(conf.double().sum())
+        self.below_half += int((conf < 0.5).sum())
+        self.pixels += labels.numel()
+
+    def shares(self) -> list[float]:
+        return (self.counts / self.counts.sum()).tolist()
+
+    def mean_max_prob(self) -> float:
+        return self.confidence_sum / max(self.pixels, 1)
+
