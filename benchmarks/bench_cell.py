@@ -11,6 +11,10 @@ times every call the simulator makes into the Python systems (the planner's upda
 suction's outputs; nested calls counted once; the perception and planning of the observation
 excluded, they are their own stages) during the same trial: the slowdown that time causes,
 execute / (execute - Python time), is the Python-systems slowdown of the trial's own motion.
+SceneGraph's pose update of each step is shared by every geometry query of that step, the plant's
+contact query included; the suction system's first pose lookup of a step would trigger it, so the
+timer computes it just before the timed call (an idempotent cache evaluation that changes nothing in
+the simulation) and the C++ work is not counted as Python time.
 
     .venv/bin/python benchmarks/bench_cell.py [--seeds 0 2 3] [--out bench_cell.json]
 
@@ -64,7 +68,15 @@ class PythonSystemTimer:
         return self
 
     def _timed(self, function):
+        from drake_systems.suction import SuctionSystem
+
         def timed(*args, **kwargs):
+            if self._depth == 0 and isinstance(args[0], SuctionSystem):
+                # SceneGraph's pose update of this plant step (the kinematics every geometry query of the
+                # step shares, the plant's own contact query included) is computed here, untimed: it is
+                # C++ work the step does anyway, and would otherwise count for whichever system asks first
+                system, context = args[0], args[1]
+                system.get_query_input_port().Eval(context).GetPoseInWorld(system._cup_frame_id)
             self._depth += 1
             start = time.perf_counter()
             try:

@@ -247,6 +247,22 @@ class SuctionReading:
     tilt_deg: float = math.nan  # tilt of the plane through the lip distances to the lip (deg)
 
 
+@dataclasses.dataclass(frozen=True)
+class _LipContact:
+    """The lip's geometry on its target, in the target body's frame B (rigid: constant while it is held)."""
+
+    target: int  # body index
+    target_frame: object  # its SceneGraph frame id (None for the world)
+    X_BT: np.ndarray  # (3, 4) lip (tip) pose in B when measured
+    quality: float  # seal quality q
+    center_gap: float
+    deepest: float  # most-pressed distance of the lip ring and centre (m, negative when pressed in)
+    tilt: float  # deg, nan over an overhang
+    points_B: np.ndarray  # (K, 3) the pull's application points: the centre's nearest point, then the lip's
+    normals_B: np.ndarray  # (K, 3) their outward normals
+    depths: np.ndarray  # (K,) their signed distances
+
+
 class SuctionSystem(LeafSystem):
     """Vacuum force element of a suction cup (model in the module docstring).
 
@@ -283,7 +299,7 @@ class SuctionSystem(LeafSystem):
             self._geometry_body_frame[i] = frame_id
             self._body_geometries[i] = frozenset(geometries)
         self._world_index = int(world.index())
-        self._lip_memo = None  # (target body, X_BT as 3x4, lip distances): see _lip_distances
+        self._contact_memo: _LipContact | None = None  # see _lip_contact
         self._grip_memo = None  # (target body, time, bias force, bias moment, last corrections): see _grip
         # explicit-force stiffness bound per target body (module docstring, item 7)
         h = float(plant.time_step())
@@ -365,35 +381,65 @@ class SuctionSystem(LeafSystem):
         query = self._query.Eval(context)
         X_WC = query.GetPoseInWorld(self._cup_frame_id)
         X_WT = X_WC @ self._X_CT
+        contact, X_WB = self._lip_contact(query, X_WT)
+        if contact is None:
+            empty = SuctionReading(center_gap=p.max_gap, contact_distance=p.max_gap)
+            return (empty, None) if with_force_terms else empty
+        reading = SuctionReading(seal_quality=contact.quality, target_body=contact.target,
+                                 center_gap=contact.center_gap, contact_distance=contact.deepest,
+                                 tilt_deg=contact.tilt)
+        if not with_force_terms:
+            return reading
+        # the pull's application points (the lip centre's and each lip point's nearest target point) and
+        # their outward normals, from the target's frame into W
+        R_WB = X_WB.rotation().matrix()
+        points = contact.points_B @ R_WB.T + X_WB.translation()  # (K, 3)
+        normals = contact.normals_B @ R_WB.T
+        pull = (points, normals, contact.depths)
+        # the poses go with the terms: the force and draw-limit code runs at every plant step and would
+        # otherwise ask the query for them again
+        return reading, (X_WT, contact.target_frame, points[0], normals[0], contact.deepest, pull, X_WB, X_WC)
+
+    def _lip_contact(self, query, X_WT) -> tuple[_LipContact | None, RigidTransform | None]:
+        """The lip's geometry on its target (None when no target is within ``max_gap``) and the target's pose.
+
+        Everything in it depends only on the lip's pose relative to the (rigid) target, so it is memoized
+        on that pose while the lip touches its target: while the cup carries an object, which moves with
+        it, the N + 1 point queries of a step are replaced by a pose comparison (a new query once the lip
+        has moved more than ``_MEMO_TOLERANCE`` on the target). The nearest-target search is skipped only
+        then, since with the lip on the target nothing else can come between them."""
+        memo = self._contact_memo
+        if memo is not None:
+            X_WB = query.GetPoseInWorld(memo.target_frame) if memo.target_frame is not None else RigidTransform()
+            moved = np.abs(X_WB.InvertAndCompose(X_WT).GetAsMatrix34() - memo.X_BT).max(axis=0)
+            if moved[:3].max() * self._params.radius + moved[3] <= _MEMO_TOLERANCE:
+                return memo, X_WB
         p_WTo = X_WT.translation()
         center = self._nearest_target(query, p_WTo)
         if center is None:
-            empty = SuctionReading(center_gap=p.max_gap, contact_distance=p.max_gap)
-            return (empty, None) if with_force_terms else empty
+            self._contact_memo = None
+            return None, None
         center_distance, target, target_frame, center_result = center
-        target_geoms = self._body_geometries[target]
         X_WB = query.GetPoseInWorld(target_frame) if target_frame is not None else RigidTransform()
-        distances, p_BN, n_B = self._lip_distances(query, target, target_geoms, X_WB, X_WT)
+        distances, p_WN, n_W = self._lip_distances(query, self._body_geometries[target], X_WT)
         gaps, tilt = self._lip_gaps(distances, center_distance)
+        p = self._params
         deepest = min(center_distance, float(distances.min()))  # most-pressed point of lip and centre
-        center_gap = center_distance - min(deepest, 0.0)
         closure = np.clip((p.max_gap - gaps) / (p.max_gap - p.seal_tolerance), 0.0, 1.0)
-        quality = float(closure.min())
-        reading = SuctionReading(seal_quality=quality, target_body=target, center_gap=center_gap,
-                                 contact_distance=deepest, tilt_deg=tilt)
-        if not with_force_terms:
-            return reading
-        p_WN = query.GetPoseInWorld(center_result.id_G) @ center_result.p_GN  # nearest target point
-        # the pull's application points: the lip centre's and each lip point's nearest target point
+        # nearest target point of the centre: the query point less its signed distance along the gradient
+        # (Q = N + d grad)
+        grad_W = np.asarray(center_result.grad_W)
         found = np.isfinite(distances)
-        R_WB = X_WB.rotation().matrix()
-        points = np.vstack([p_WN[None], (p_BN[found] @ R_WB.T) + X_WB.translation()])  # (K, 3)
-        normals = np.vstack([np.asarray(center_result.grad_W)[None], n_B[found] @ R_WB.T])  # (K, 3)
-        depths = np.concatenate([[center_distance], distances[found]])  # (K,)
-        pull = (points, normals, depths)
-        # the poses go with the terms: the force and draw-limit code runs at every plant step and would
-        # otherwise ask the query for them again
-        return reading, (X_WT, target_frame, p_WN, np.asarray(center_result.grad_W), deepest, pull, X_WB, X_WC)
+        points_W = np.vstack([(p_WTo - center_distance * grad_W)[None], p_WN[found]])
+        R_WB = X_WB.rotation().matrix()  # into B: R_BW = R_WB^T
+        contact = _LipContact(
+            target=target, target_frame=target_frame, X_BT=X_WB.InvertAndCompose(X_WT).GetAsMatrix34(),
+            quality=float(closure.min()), center_gap=center_distance - min(deepest, 0.0), deepest=deepest,
+            tilt=tilt, points_B=(points_W - X_WB.translation()) @ R_WB,
+            normals_B=np.vstack([grad_W[None], n_W[found]]) @ R_WB,
+            depths=np.concatenate([[center_distance], distances[found]]))
+        self._contact_memo = contact if deepest <= p.seal_tolerance else None
+        return contact, X_WB
 
     def _lip_gaps(self, distances: np.ndarray, center_distance: float) -> tuple[np.ndarray, float]:
         """Lip gaps after the bellows conforms (module docstring, item 4) and the tilt of the plane
@@ -410,37 +456,24 @@ class SuctionSystem(LeafSystem):
         gaps = conformed - min(float(conformed.min()), center_distance) + touch
         return gaps, math.degrees(math.asin(min(slope, 1.0)))
 
-    def _lip_distances(self, query, target: int, target_geoms, X_WB, X_WT):
+    def _lip_distances(self, query, target_geoms, X_WT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distances of the lip points to the target body's geometries (``inf`` beyond
-        ``lip_reach``), with the nearest target points and outward normals in the body frame B:
-        (N,), (N, 3), (N, 3).
-
-        They depend only on the lip's pose relative to the (rigid) target, so they are memoized on
-        that pose: while the cup carries an object, which moves with it, the N point queries of a
-        step are replaced by a pose comparison (a new query once the lip has moved more than
-        ``_MEMO_TOLERANCE`` on the target)."""
-        X_BT = X_WB.InvertAndCompose(X_WT)
-        memo = self._lip_memo
-        if memo is not None and memo[0] == target:
-            moved = np.abs(X_BT.GetAsMatrix34() - memo[1]).max(axis=0)  # rotation columns, translation
-            if moved[:3].max() * self._params.radius + moved[3] <= _MEMO_TOLERANCE:
-                return memo[2]
+        ``lip_reach``), with the nearest target points and outward normals in W: (N,), (N, 3), (N, 3)."""
         n = len(self._lip_T)
-        distances, p_BN, n_B = np.full(n, np.inf), np.zeros((n, 3)), np.zeros((n, 3))
-        R_BW = X_WB.rotation().inverse()
+        distances, p_WN, n_W = np.full(n, np.inf), np.zeros((n, 3)), np.zeros((n, 3))
+        reach = self._params.lip_reach
         for i, p_W in enumerate(X_WT.multiply(self._lip_T.T).T):  # (N, 3) lip points in W
-            for r in query.ComputeSignedDistanceToPoint(p_W, self._params.lip_reach):
+            for r in query.ComputeSignedDistanceToPoint(p_W, reach):
                 if r.id_G in target_geoms and r.distance < distances[i]:
                     distances[i] = r.distance
-                    p_BN[i] = X_WB.inverse() @ (query.GetPoseInWorld(r.id_G) @ r.p_GN)
-                    n_B[i] = R_BW @ np.asarray(r.grad_W)
-        result = (distances, p_BN, n_B)
-        self._lip_memo = (target, X_BT.GetAsMatrix34(), result)
-        return result
+                    n_W[i] = r.grad_W
+                    p_WN[i] = p_W - r.distance * n_W[i]  # the nearest point (Q = N + d grad)
+        return distances, p_WN, n_W
 
     def _forces(self, context) -> tuple[list, SuctionReading]:
-        blow = self.blowing_off(context)
-        if not (blow or self.vacuum_on(context)):
+        command = float(self._command.Eval(context)[0])  # read once: this runs at every plant step
+        blow = command < -0.5
+        if not (blow or command > 0.5):
             return [], SuctionReading()
         reading, terms = self._geometry.Eval(context)
         reading = dataclasses.replace(reading)  # the cached geometry stays as it is
@@ -529,20 +562,21 @@ class SuctionSystem(LeafSystem):
         # capacity in the tip frame T (+z out of the cup: a pull on the target is along -z)
         R_WT = X_WT.rotation().matrix()
         p_WTo = X_WT.translation()
-        tau_T = R_WT.T @ (tau_W + np.cross(p_Wcm - p_WTo, f_W))  # about the lip centre
+        tau_T = R_WT.T @ (tau_W + _cross3(p_Wcm - p_WTo, f_W))  # about the lip centre
         f_T = R_WT.T @ f_W
         hold = reading.force
-        f_T[2] = float(np.clip(f_T[2], -hold, 0.0))  # the vacuum only pulls; a push is left to the contact
+        f_T[2] = min(max(float(f_T[2]), -hold), 0.0)  # the vacuum only pulls; a push is left to the contact
         shear = math.hypot(f_T[0], f_T[1])
         if shear > p.friction * hold:
             f_T[:2] *= p.friction * hold / shear
         peel = math.hypot(tau_T[0], tau_T[1])
         if peel > hold * p.radius:
             tau_T[:2] *= hold * p.radius / peel
-        tau_T[2] = float(np.clip(tau_T[2], -p.friction * hold * p.radius, p.friction * hold * p.radius))
+        twist = p.friction * hold * p.radius
+        tau_T[2] = min(max(float(tau_T[2]), -twist), twist)
         f_out, tau_out = R_WT @ f_T, R_WT @ tau_T
         # the bias keeps what the capacity allows (no wind-up beyond it), expressed at the centre of mass
-        tau_cm = tau_out - np.cross(p_Wcm - p_WTo, f_out)
+        tau_cm = tau_out - _cross3(p_Wcm - p_WTo, f_out)
         if memo is None or t != memo[1] or memo[0] != reading.target_body:
             self._grip_memo = (reading.target_body, t, bias_f, bias_tau, f_out - bias_f, tau_cm - bias_tau)
         return f_out, tau_out, p_WTo
@@ -617,6 +651,14 @@ class SuctionSystem(LeafSystem):
 
     def _calc_contact(self, context, output: BasicVector):
         output.SetAtIndex(0, self._geometry.Eval(context)[0].contact_distance)
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for two 3-vectors: np.cross's axis handling costs more than the product itself, and the
+    grip takes two of them at every plant step while an object is held."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 
 @functools.cache
