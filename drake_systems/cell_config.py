@@ -66,6 +66,10 @@ class SortingCellConfig:
     width: int = 320  # camera image size (the grasp deprojection uses the same intrinsics)
     height: int = 240
     n_paper: int | None = None  # override the preset's paper count (None = preset range)
+    # the trial's contaminant drops after all the paper and lies on it, as in the paper's robot protocol
+    # (a contaminant on the paper in the bin); False lets it fall among the paper, where it may end up
+    # hidden, and a hidden target tests neither the segmenter nor the grasp
+    contaminant_on_top: bool = True
     # x, y, z, yaw of base_link in W. The base stands on a pedestal of height z so the upper arm clears
     # the work bin's near wall (0.24 m ahead of the base in the lab preset).
     robot_base: tuple[float, float, float, float] = (0.0, 0.0, 0.10, 0.0)
@@ -192,7 +196,7 @@ def sample_trial_scene(config: SortingCellConfig, seed: int, contaminant_class: 
 
     contaminants = trial_contaminants(seed, contaminant_class, paper_only)
     spec = sample_scene(config.domain, int(seed), contaminants=contaminants, n_paper=config.n_paper,
-                        width=config.width, height=config.height)
+                        width=config.width, height=config.height, contaminants_on_top=config.contaminant_on_top)
     overrides = {"max_time": config.settle_max_time, "time_step": config.time_step, "v_tol": config.settle_v_tol,
                  "w_tol": config.settle_w_tol}
     overrides = {k: float(v) for k, v in overrides.items() if v is not None}

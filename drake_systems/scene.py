@@ -2,10 +2,12 @@
 
 Public API (the dataset renderer and the robot cell both use it)::
 
-    spec = sample_scene(domain, seed, contaminants=None, n_paper=None, width=640, height=480, cache=None)
+    spec = sample_scene(domain, seed, contaminants=None, n_paper=None, width=640, height=480, cache=None,
+                        contaminants_on_top=False)
         domain: "plant" | "lab" | a DomainPreset. contaminants=None draws the preset's random mix;
         a list of class ids places exactly those contaminants inside the paper clutter (a robot
-        trial's "paper + ONE contaminant of class c" is contaminants=[c]; "paper only" is []).
+        trial's "paper + ONE contaminant of class c" is contaminants=[c]; "paper only" is []);
+        contaminants_on_top=True drops them after all the paper, onto the clutter.
         n_paper overrides the preset's paper count. Same (domain, seed, arguments) -> same spec.
     handles = add_scene(plant, spec, cache=None, prefix="waste")
         Registers the surface (visual slab + HalfSpace collision + bin walls) on the world body and
@@ -330,8 +332,12 @@ def height_class(height: float) -> int:
 
 def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] | None = None,
                  n_paper: int | None = None, width: int = 640, height: int = 480,
-                 cache: MeshCache | None = None) -> SceneSpec:
-    """Draw a scene of ``domain`` (see the module docstring). Deterministic in all arguments."""
+                 cache: MeshCache | None = None, contaminants_on_top: bool = False) -> SceneSpec:
+    """Draw a scene of ``domain`` (see the module docstring). Deterministic in all arguments.
+
+    ``contaminants_on_top`` drops the contaminants after all the paper, so they lie on the clutter
+    (the robot protocol's "a contaminant on the paper"); by default they drop among the later half
+    of the paper and may end up partly or wholly under it, as on a real belt."""
     preset = _preset(domain)
     cache = cache or MeshCache()
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE1E]))
@@ -359,8 +365,11 @@ def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] 
     for c in contaminants:
         order.insert(int(rng.integers(n_paper // 2, len(order) + 1)), c)
     items = [(class_id, int(rng.integers(cfg.mesh_pool))) for class_id in order]
+    if contaminants_on_top:  # the same items and draws as without it, the contaminants moved last
+        items = [i for i in items if i[0] == BACKGROUND] + [i for i in items if i[0] != BACKGROUND]
     loaded = [load_object(class_id, mesh_seed, cache, cfg.object_set) for class_id, mesh_seed in items]
-    drop_order = sorted(range(len(items)), key=lambda k: (height_class(loaded[k].extents[2]), k))
+    drop_order = sorted(range(len(items)), key=lambda k: (
+        contaminants_on_top and items[k][0] != BACKGROUND, height_class(loaded[k].extents[2]), k))
 
     area = preset.work_area
     surface = preset.surface

@@ -212,3 +212,21 @@ def test_headlight_is_a_point_light_and_scene_files_without_light_kinds_still_lo
     assert all(light.kind == "directional" for light in SceneSpec.from_dict(data).lights)
     with pytest.raises(ValueError, match="light kind"):
         dataclasses.replace(spec.lights[0], kind="spot")
+
+
+def test_contaminant_on_top_drops_after_all_the_paper(cache):
+    """The robot protocol's contaminant lies on the paper: it is placed last (at or above the paper under
+    it) whatever its height class, while the default keeps the belt's in-clutter drop order unchanged."""
+    buried = 0
+    for seed in range(12):
+        default = sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache)
+        assert sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
+                            contaminants_on_top=False).to_dict() == default.to_dict()
+        buried += default.objects[-1].class_id != 4
+        top = sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
+                           contaminants_on_top=True)
+        assert sorted(top.object_classes()) == sorted(default.object_classes())
+        assert top.objects[-1].class_id == 4  # dropped last, onto the clutter
+        assert [o.mesh_seed for o in top.objects if o.class_id == 0] == \
+            [o.mesh_seed for o in default.objects if o.class_id == 0]  # the same papers
+    assert buried > 0  # the default order does put a film under some paper

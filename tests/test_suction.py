@@ -22,10 +22,11 @@ def _contact():
     return props
 
 
-def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None, velocities=True):
+def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None, velocities=True, keep=False):
     """A cup on a vertical PD-driven carriage descends onto the object, sucks, lifts 0.15 m.
     Returns (lift of the object in m, last seal quality, attached body output); ``velocities``
-    connects the suction's optional body-velocity input (the draw-speed limit)."""
+    connects the suction's optional body-velocity input (the draw-speed limit); ``keep`` appends
+    (suction system, its context) at the end."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002, discrete_contact_approximation="sap"),
                                            builder)
@@ -64,13 +65,31 @@ def lift_trial(shape, mass, X_obj, top_z, params=None, release_at=None, velociti
     Simulator(diagram, context).AdvanceTo(2.0 if release_at is None else release_at + 0.5)
     z = plant.EvalBodyPoseInWorld(plant_context, obj).translation()[2]
     suction_context = suction.GetMyContextFromRoot(context)
-    return (z - X_obj.translation()[2], suction.GetOutputPort("seal_quality").Eval(suction_context)[0],
-            suction.GetOutputPort("attached_body").Eval(suction_context)[0])
+    result = (z - X_obj.translation()[2], suction.GetOutputPort("seal_quality").Eval(suction_context)[0],
+              suction.GetOutputPort("attached_body").Eval(suction_context)[0])
+    return (*result, (suction, suction_context)) if keep else result
 
 
 def test_lifts_a_light_flat_object():
     lift, quality, attached = lift_trial(Box(0.1, 0.1, 0.01), 0.1, RigidTransform([0, 0, 0.005]), 0.01)
     assert lift > 0.10 and quality > 0.9 and attached >= 0
+
+
+def test_the_memoized_lip_contact_matches_a_fresh_query():
+    """While the cup carries its object the lip's contact geometry is reused from the last step (the
+    lip has not moved on the target); it gives the reading and pull points that new queries give."""
+    lift, _, _, (suction, context) = lift_trial(Box(0.1, 0.1, 0.01), 0.1, RigidTransform([0, 0, 0.005]), 0.01,
+                                                keep=True)
+    assert lift > 0.10
+    reading, terms = suction.evaluate(context, with_force_terms=True)
+    assert suction._contact_memo is not None  # held: the lip touches its target, so the next step may reuse it
+    suction._contact_memo = None
+    fresh, fresh_terms = suction.evaluate(context, with_force_terms=True)
+    assert reading.target_body == fresh.target_body
+    for field in ("seal_quality", "center_gap", "contact_distance", "tilt_deg"):
+        assert getattr(reading, field) == pytest.approx(getattr(fresh, field), abs=2e-4), field
+    for memo_part, fresh_part in zip(terms[5], fresh_terms[5]):  # pull points, normals, depths
+        np.testing.assert_allclose(memo_part, fresh_part, atol=2e-4)
 
 
 def test_release_drops_the_object():

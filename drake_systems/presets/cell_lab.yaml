@@ -4,6 +4,7 @@ domain: lab
 width: 320
 height: 240
 n_paper: null
+contaminant_on_top: true  # the trial contaminant drops after the paper, onto it (false: among it)
 robot_base: [0.0, 0.0, 0.10, 0.0]
 pedestal_size: [0.16, 0.16]
 place_bin:
