@@ -236,7 +236,9 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
         grids = sorted((run / "samples").glob("step_*.png"))
         rows.append({
             "gan": gan, "steps": summary.get("steps"), "seconds_per_step": summary.get("seconds_per_step"),
-            "train_seconds": times.get(f"gan_train_{gan}"),
+            # the run's own clock, kept in its checkpoint: it counts the steps of an interrupted invocation,
+            # whose stage time never reaches timings.jsonl
+            "train_seconds": summary.get("train_seconds", times.get(f"gan_train_{gan}")),
             "generate_seconds": times.get(f"gan_generate_{gan}"),
             "kid": quality.get("kid"), "kid_std": quality.get("kid_std"),
             "perceptual_backbone": summary.get("perceptual_backbone"),
@@ -615,7 +617,9 @@ def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, fo
               "Times depend on the machine and its load during the run. Stages of jobs run side by side overlap, "
               "so their sum can exceed the elapsed time. A stage that found its outputs complete (frames or a "
               "GAN carried over into the same WORK) shows only its checking time, and an invocation that was "
-              "stopped and resumed records only the part that completed.", ""]
+              "stopped and resumed records only the part that completed. The GAN table's training time is the "
+              "run's own clock instead, kept in its checkpoint, so it also counts stopped invocations up to their "
+              "last checkpoint.", ""]
     return "\n".join(lines)
 
 
