@@ -163,6 +163,7 @@ stage render_plant_unlabeled $WG data render --domain plant --split train --n "$
     --out "$WORK/data/plant_unlabeled"
 $WG data check "$PLANT"
 $WG data check "$LAB"
+$PY benchmarks/study/carry.py verify --work "$WORK"  # a run carried from another machine: the same frames?
 
 # --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
 SEG_YAML=$WORK/presets/segmenter.yaml

@@ -99,6 +99,8 @@ class TrainConfig:
     pct_start: float = 0.3  # OneCycle warm-up fraction (PyTorch's default)
     class_weighting: str = "inverse_log"
     class_weight_power: float = 1.0  # weights ** power (wastegan.seg.data.class_weights)
+    region_loss: str = "none"        # added to the cross-entropy: "dice" or "lovasz" (smp.losses), or "none"
+    region_loss_weight: float = 1.0  # its factor
     augment: bool = True
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
@@ -122,9 +124,48 @@ class TrainConfig:
         if not (self.lr > 0 and self.weight_decay >= 0 and 0 < self.pct_start < 1):
             raise ValueError(f"need lr > 0, weight_decay >= 0, 0 < pct_start < 1; got {self.lr}, "
                              f"{self.weight_decay}, {self.pct_start}")
+        if self.region_loss not in REGION_LOSSES:
+            raise ValueError(f"region_loss must be one of {', '.join(REGION_LOSSES)}, got {self.region_loss!r}")
+        if not self.region_loss_weight >= 0:
+            raise ValueError(f"region_loss_weight must be >= 0, got {self.region_loss_weight}")
         if self.class_weighting not in WEIGHTINGS:
             raise ValueError(f"class_weighting must be one of {', '.join(WEIGHTINGS)}, got {self.class_weighting!r}")
         return self
+
+
+REGION_LOSSES = ("none", "dice", "lovasz")
+
+
+class SegmentationLoss(torch.nn.Module):
+    """L = CE_w(logits, y) + lambda * L_region(logits, y).
+
+    CE_w is the class-weighted pixel cross-entropy. L_region scores each class's predicted region as a whole:
+    Dice, 1 - 2|P n Y| / (|P| + |Y|) on soft predictions, or Lovasz-softmax, a convex surrogate of 1 - IoU
+    (Berman et al. 2018), both averaged over the classes present in the batch. Unlike the pixel average,
+    they charge a rare class's false positives against that class's own size, which is what its IoU does.
+    """
+
+    def __init__(self, class_weights: torch.Tensor, region: str = "none", weight: float = 1.0):
+        super().__init__()
+        self.cross_entropy = torch.nn.CrossEntropyLoss(weight=class_weights, ignore_index=IGNORE_INDEX)
+        self.weight = float(weight)
+        self.region = None
+        if region != "none" and self.weight > 0:
+            from segmentation_models_pytorch import losses
+
+            self.region = (losses.DiceLoss("multiclass", from_logits=True, ignore_index=IGNORE_INDEX)
+                           if region == "dice" else
+                           losses.LovaszLoss("multiclass", from_logits=True, ignore_index=IGNORE_INDEX))
+
+    def forward(self, logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        loss = self.cross_entropy(logits, masks)
+        if self.region is not None:
+            loss = loss + self.weight * self.region(logits, masks)
+        return loss
+
+
+def build_criterion(cfg: TrainConfig, class_weights: torch.Tensor) -> SegmentationLoss:
+    return SegmentationLoss(class_weights, cfg.region_loss, cfg.region_loss_weight)
 
 
 def preset_names() -> list[str]:
@@ -310,7 +351,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
-    criterion = torch.nn.CrossEntropyLoss(weight=torch.from_numpy(data.weights).to(device), ignore_index=IGNORE_INDEX)
+    criterion = build_criterion(cfg, torch.from_numpy(data.weights).to(device))
     best = BestWeights()
     history: list[dict[str, Any]] = []
     start_epoch = 0

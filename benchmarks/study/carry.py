@@ -1,0 +1,144 @@
+"""Carry a study run across machines whose work folders do not last: pack what its finished stages made,
+unpack it into a fresh WORK, and check that the re-rendered data are the ones those results were made on.
+
+    python benchmarks/study/carry.py save    --work WORK --pack PACK [--weights GLOB ...]
+    python benchmarks/study/carry.py restore --pack PACK --work WORK
+    python benchmarks/study/carry.py verify  --work WORK      # reproduce.sh runs it after the data stage
+
+A pack is a folder (small enough to commit) holding:
+
+- every small result file of WORK (``*.json``, ``*.jsonl``, ``*.yaml``, ``*.md``, ``*.png``, ``*.csv``),
+  including ``timings.jsonl``, so the report still counts every stage's seconds;
+- the weights later stages read: each finished GAN's ``sampler.pt`` (its pairs are drawn again from it, bit
+  for bit, and it is the file that gets shipped), and the files matching ``--weights`` (default: the first
+  seed's real-only segmenter, the KID feature network; add the sweep cells the robot trials will need);
+- ``data_manifest.json``: the SHA-256 of each rendered split (every file's name and digest).
+
+Left out, because they are re-made or not needed once a stage is finished: the rendered data (about 0.9 s
+a frame; ``verify`` refuses a WORK whose re-rendered data differ from the manifest), the synthetic sets,
+training states (``checkpoint.pt``, ``last.pt``) and the other cells' checkpoints. An unfinished GAN loses
+its training state, so save when no GAN is halfway (or pass ``--weights 'gan/NAME/checkpoint.pt'``).
+
+``restore`` copies the pack into WORK without overwriting anything there; then the plain
+``reproduce.sh`` re-renders the data, verifies them, skips the finished stages and goes on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from wastegan.atomic import copy_file, write_json
+from wastegan.hashing import file_sha256
+
+SMALL_SUFFIXES = (".json", ".jsonl", ".yaml", ".md", ".png", ".csv")
+SKIP_FOLDERS = ("data", "synthetic")          # re-made: rendered frames, generated pairs
+DEFAULT_WEIGHTS = ("sweep/cells/*/real/ratio_0/seed_0/best.pt",)
+MANIFEST = "data_manifest.json"
+
+
+def data_manifest(work: Path) -> dict[str, dict[str, object]]:
+    """Per rendered split (``data/DATASET/SPLIT``): number of files and one SHA-256 over every file's relative
+    name and digest."""
+    manifest = {}
+    for split in sorted(p for p in (work / "data").glob("*/*") if p.is_dir()):
+        files = sorted(p for p in split.rglob("*") if p.is_file())
+        digest = hashlib.sha256()
+        for f in files:
+            digest.update(f"{f.relative_to(split)}\0{file_sha256(f)}\n".encode())
+        manifest[str(split.relative_to(work))] = {"files": len(files), "sha256": digest.hexdigest()}
+    return manifest
+
+
+def files_to_pack(work: Path, weights: list[str]) -> list[Path]:
+    small = [p for p in work.rglob("*") if p.is_file() and p.suffix in SMALL_SUFFIXES
+             and p.relative_to(work).parts[0] not in SKIP_FOLDERS]
+    # reproduce.sh exports a GAN's sampler file once its training has finished
+    heavy = list((work / "gan").glob("*/sampler.pt"))
+    heavy += [p for pattern in weights for p in work.glob(pattern) if p.is_file()]
+    return sorted(set(small) | set(heavy))
+
+
+def save(work: Path, pack: Path, weights: list[str]) -> None:
+    if not (work / "timings.jsonl").is_file():
+        raise ValueError(f"--work {work}: no timings.jsonl, not a study work folder")
+    manifest = data_manifest(work)
+    if not manifest:
+        raise ValueError(f"--work {work}: no rendered data under data/ to record")
+    staging = pack.with_name(pack.name + ".partial")
+    if staging.exists():
+        shutil.rmtree(staging)
+    files = files_to_pack(work, weights)
+    for f in files:
+        copy_file(f, staging / f.relative_to(work))
+    write_json(staging / MANIFEST, manifest)
+    if pack.exists():  # replace the old pack only once the new one is whole
+        shutil.rmtree(pack)
+    staging.rename(pack)
+    size = sum(f.stat().st_size for f in pack.rglob("*") if f.is_file())
+    print(f"packed {len(files)} files and the data manifest of {len(manifest)} splits, {size / 1e6:.1f} MB, "
+          f"into {pack}")
+
+
+def restore(pack: Path, work: Path) -> None:
+    if not (pack / MANIFEST).is_file():
+        raise ValueError(f"--pack {pack}: no {MANIFEST}, not a pack written by `carry.py save`")
+    copied = kept = 0
+    for f in sorted(p for p in pack.rglob("*") if p.is_file()):
+        target = work / f.relative_to(pack)
+        if target.exists():
+            kept += 1
+            continue
+        copy_file(f, target)
+        copied += 1
+    print(f"restored {copied} files into {work} ({kept} already there, kept)")
+
+
+def verify(work: Path) -> None:
+    expected_path = work / MANIFEST
+    if not expected_path.is_file():
+        return  # not a carried run: nothing to compare with
+    expected = json.loads(expected_path.read_text())
+    actual = data_manifest(work)
+    differ = [f"{split} ({want['files']} files expected, {actual.get(split, {}).get('files', 0)} found)"
+              for split, want in expected.items() if actual.get(split) != want]
+    if differ:
+        raise ValueError(f"{work}: the rendered data differ from the ones the carried results were made on: "
+                         f"{', '.join(differ)}. Render with the code of the run that wrote {expected_path}, "
+                         f"or start a fresh WORK")
+    print(f"data of {len(expected)} splits match {expected_path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    p = commands.add_parser("save", help="pack WORK's finished results")
+    p.add_argument("--work", type=Path, required=True)
+    p.add_argument("--pack", type=Path, required=True)
+    p.add_argument("--weights", action="append", default=None,
+                   help=f"glob under WORK of weights to carry (repeatable; default {DEFAULT_WEIGHTS[0]})")
+    p = commands.add_parser("restore", help="unpack a pack into WORK")
+    p.add_argument("--pack", type=Path, required=True)
+    p.add_argument("--work", type=Path, required=True)
+    p = commands.add_parser("verify", help="check WORK's rendered data against its carried manifest")
+    p.add_argument("--work", type=Path, required=True)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "save":
+            save(args.work, args.pack, args.weights or list(DEFAULT_WEIGHTS))
+        elif args.command == "restore":
+            restore(args.pack, args.work)
+        else:
+            verify(args.work)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""Carrying a study run to a fresh work folder: what is packed, what is left out, and the data check."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def carry():
+    spec = importlib.util.spec_from_file_location("carry", ROOT / "benchmarks/study/carry.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def make_work(root: Path) -> Path:
+    work = root / "work"
+    files = {
+        "timings.jsonl": '{"stage": "render_plant_train", "seconds": 1.0, "finished": "2026-01-01T00:00:00+00:00"}\n',
+        "data/plant/train/data/000000.png": "frame", "data/plant/train/sem_seg/000000.png": "mask",
+        "data/plant/meta.json": "{}", "synthetic/wastegan/train/data/000000.png": "pair",
+        "gan/wastegan/summary.json": '{"steps": 10}', "gan/wastegan/metrics.jsonl": "{}\n",
+        "gan/wastegan/sampler.pt": "sampler", "gan/wastegan/checkpoint.pt": "training state",
+        "gan/no_limc/checkpoint.pt": "unfinished training state",
+        "sweep/cells/m/real/ratio_0/seed_0/best.pt": "features", "sweep/cells/m/real/ratio_0/seed_0/test.json": "{}",
+        "sweep/cells/m/real/ratio_0/seed_0/last.pt": "state",
+        "sweep/cells/m/wastegan/ratio_1/seed_0/best.pt": "cell",
+        "sweep/cells/m/wastegan/ratio_1/seed_0/test.json": "{}",
+    }
+    for name, text in files.items():
+        (work / name).parent.mkdir(parents=True, exist_ok=True)
+        (work / name).write_text(text)
+    return work
+
+
+def test_a_pack_holds_results_samplers_and_named_weights_only(carry, tmp_path):
+    work = make_work(tmp_path)
+    pack = tmp_path / "pack"
+    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS))
+    packed = {str(p.relative_to(pack)) for p in pack.rglob("*") if p.is_file()}
+    assert packed == {"timings.jsonl", "gan/wastegan/summary.json", "gan/wastegan/metrics.jsonl",
+                      "gan/wastegan/sampler.pt", "sweep/cells/m/real/ratio_0/seed_0/best.pt",
+                      "sweep/cells/m/real/ratio_0/seed_0/test.json", "sweep/cells/m/wastegan/ratio_1/seed_0/test.json",
+                      carry.MANIFEST}
+    manifest = json.loads((pack / carry.MANIFEST).read_text())
+    assert manifest["data/plant/train"]["files"] == 2
+
+    fresh = tmp_path / "fresh"
+    carry.restore(pack, fresh)
+    carry.verify(fresh.parent / "nowhere")  # no manifest: nothing to check
+    with pytest.raises(ValueError, match="data/plant/train"):  # nothing rendered yet
+        carry.verify(fresh)
+    for name in ("data/plant/train/data/000000.png", "data/plant/train/sem_seg/000000.png"):
+        (fresh / name).parent.mkdir(parents=True, exist_ok=True)
+        (fresh / name).write_text((work / name).read_text())
+    carry.verify(fresh)  # the same frames: accepted
+    (fresh / "data/plant/train/sem_seg/000000.png").write_text("another mask")
+    with pytest.raises(ValueError, match="differ"):
+        carry.verify(fresh)
+
+
+def test_restore_keeps_what_the_work_folder_has_and_save_refuses_a_non_study_folder(carry, tmp_path):
+    work = make_work(tmp_path)
+    pack = tmp_path / "pack"
+    carry.save(work, pack, [])
+    (work / "timings.jsonl").write_text("newer\n")
+    carry.restore(pack, work)
+    assert (work / "timings.jsonl").read_text() == "newer\n"
+    assert carry.main(["save", "--work", str(tmp_path / "empty"), "--pack", str(tmp_path / "p2")]) == 2
