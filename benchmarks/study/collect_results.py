@@ -619,7 +619,8 @@ def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, fo
               "GAN carried over into the same WORK) shows only its checking time, and an invocation that was "
               "stopped and resumed records only the part that completed. The GAN table's training time is the "
               "run's own clock instead, kept in its checkpoint, so it also counts stopped invocations up to their "
-              "last checkpoint.", ""]
+              "last checkpoint. A run carried across machines (benchmarks/study/carry.py) renders its data again "
+              "on each, which adds render seconds, and its elapsed span includes the time between machines.", ""]
     return "\n".join(lines)
 
 
