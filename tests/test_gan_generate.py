@@ -202,3 +202,20 @@ def test_mask_prior_correction_shifts_every_logit_by_the_fitted_offsets(checkpoi
 
     assert share_error(prior["bias"]) < share_error([0.0] * 5)
     assert fit_mask_prior(plain, prior["target_shares"]) == prior["bias"]  # deterministic
+
+
+def test_a_sampler_file_exports_to_the_same_bytes_and_refuses_other_weights_or_prior(checkpoint, tmp_path):
+    """A run carried without its training checkpoint still ships: exporting its sampler file copies it."""
+    from wastegan.gan.export import export_generator
+
+    toy = make_toy_dataset(tmp_path / "toy", splits=(("train", 4),))
+    first = tmp_path / "sampler.pt"
+    made = export_generator(checkpoint, first, mask_prior_data=toy)
+    again = export_generator(first, tmp_path / "shipped.pt", mask_prior_data=toy)
+    assert (tmp_path / "shipped.pt").read_bytes() == first.read_bytes()
+    assert again["source_sha256"] == made["source_sha256"] and again["mask_prior"] == made["mask_prior"]
+    with pytest.raises(ValueError, match="mask prior"):
+        export_generator(first, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="raw"):
+        export_generator(first, tmp_path / "x.pt", weights="raw", mask_prior_data=toy)
+    assert not (tmp_path / "x.pt").exists()

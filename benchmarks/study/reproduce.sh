@@ -294,7 +294,9 @@ if [ -n "$SHIP" ]; then $PY benchmarks/study/write_card.py --work "$WORK" --out 
 if [ -n "$SHIP_GANS" ]; then  # the paper's two GANs, with the quality figures of their pairs on the cards
   for gan in wastegan semanticgan; do
     mapfile -t flags < <(sampler_flags "$gan")
-    $WG gan export --checkpoint "$WORK/gan/$gan/checkpoint.pt" "${flags[@]}" \
+    source_file=$WORK/gan/$gan/checkpoint.pt  # a run carried without it (carry.py): its sampler file, copied
+    [ -f "$source_file" ] || source_file=$WORK/gan/$gan/sampler.pt
+    $WG gan export --checkpoint "$source_file" "${flags[@]}" \
         --quality "$WORK/quality/$gan.json" --out "$SHIP_GANS/${gan}${GAN_SUFFIX}.pt" \
         --command "SCALE=$SCALE bash benchmarks/study/reproduce.sh   # stages gan_train_$gan, gan_export_$gan"
   done

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 
 from wastegan import __version__
-from wastegan.atomic import torch_save
+from wastegan.atomic import copy_file, torch_save
 from wastegan.classes import CLASS_NAMES, NUM_CLASSES
 from wastegan.gan.config import config_from_dict
 from wastegan.gan.generate import SAMPLER_FORMAT, WEIGHTS, generator_from_state
@@ -32,6 +32,7 @@ from wastegan.gan.generator import Generator
 from wastegan.gan.sampling import sample_inputs
 from wastegan.gan.train import load_checkpoint
 from wastegan.hashing import file_sha256
+from wastegan.torch_files import load_torch_file
 
 
 @torch.inference_mode()
@@ -68,6 +69,9 @@ def export_generator(checkpoint: str | os.PathLike, out: str | os.PathLike, weig
     bookkeeping. ``gan generate`` and ``gan quality`` read the file like a checkpoint."""
     if weights not in WEIGHTS:
         raise ValueError(f"--weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    sampler = _sampler_file(checkpoint)
+    if sampler is not None:
+        return _copy_sampler(checkpoint, sampler, out, weights, mask_prior_data)
     ckpt = load_checkpoint(checkpoint)
     state = ckpt["generator_ema" if weights == "ema" else "generator"]
     prior = None
@@ -91,6 +95,33 @@ def export_generator(checkpoint: str | os.PathLike, out: str | os.PathLike, weig
     return info
 
 
+
+def _sampler_file(path: str | os.PathLike) -> dict | None:
+    """The contents of ``path`` if it is a sampler file, else None (a training checkpoint, or an error
+    that ``load_checkpoint`` reports)."""
+    if not Path(path).is_file():
+        return None
+    content = load_torch_file(path, "WasteGAN checkpoint")
+    return content if isinstance(content, dict) and content.get("format") == SAMPLER_FORMAT else None
+
+
+def _copy_sampler(source: str | os.PathLike, sampler: dict, out: str | os.PathLike, weights: str,
+                  mask_prior_data: str | os.PathLike | None) -> dict:
+    """Export from a sampler file, e.g. one carried without its training checkpoint: the same bytes, so
+    the same weights, offsets and SHA-256; only a request it cannot meet is refused."""
+    if sampler["weights"] != weights:
+        raise ValueError(f"{source}: a sampler file of the {sampler['weights']} generator; it cannot give the "
+                         f"{weights} one (export from the training checkpoint)")
+    prior = sampler.get("mask_prior")
+    wanted = None if mask_prior_data is None else Path(mask_prior_data).resolve()
+    if (Path(prior["data"]).resolve() if prior else None) != wanted:
+        raise ValueError(f"{source}: its mask prior is {prior['data'] if prior else 'none'}, not "
+                         f"{wanted or 'none'} as asked (export from the training checkpoint)")
+    if Path(source).resolve() != Path(out).resolve():
+        copy_file(source, out)
+    info = {k: v for k, v in sampler.items() if k != "generator"}
+    info["source"] = str(Path(source).resolve())
+    return info
 
 
 WEIGHT_NOTES = {"ema": "an exponential moving average of the training weights",
