@@ -45,8 +45,9 @@ case "$SCALE" in
            "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study_cpu}" "${DOCS:=docs}" "${THREADS:=1}" "${WORKERS:=2}" \
            "${CHECKPOINT_EVERY:=250}"
          # Three seeds at ratios 0-2.5 for the two GANs the paper compares, ratios 5 and 10 at the first
-         # seed, the ablations at the first seed; ratio 25 (2600 frames an epoch) is left to the full scale.
-         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 wastegan,semanticgan:5:0 wastegan,semanticgan:10:0 no_limc,no_genxl,no_guard:1,2.5,5:0}" ;;
+         # seed; the ablations at ratio 1 and three seeds, so each is compared with wasteGAN's ratio-1 cells
+         # seed by seed; ratio 25 (2600 frames an epoch) is left to the full scale.
+         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 wastegan,semanticgan:5:0 wastegan,semanticgan:10:0 no_limc,no_genxl,no_guard:1:0,1,2}" ;;
   quick) : "${SEG_SCALE:=32}" "${CROP:=32}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
            "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;

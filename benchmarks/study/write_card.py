@@ -38,6 +38,16 @@ def metrics_table(metrics: dict[str, dict[str, Any]]) -> list[str]:
     return lines
 
 
+def loss_text(config: dict[str, Any]) -> str:
+    """The training loss of a run's config, as the card states it."""
+    power = config.get("class_weight_power", 1.0)
+    text = f"cross-entropy weighted `{config['class_weighting']}`" + (f" ^ {power:g}" if power != 1.0 else "")
+    region = config.get("region_loss", "none")
+    if region != "none":
+        text += f" + {config.get('region_loss_weight', 1.0):g} × {'Dice' if region == 'dice' else 'Lovász-softmax'}"
+    return text
+
+
 def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> str:
     config = json.loads((cell / "run.json").read_text())["config"]
     summary = json.loads((cell / "summary.json").read_text())
@@ -48,10 +58,9 @@ def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> 
         "",
         f"{config['arch']} / {config['encoder']} at scale {config['scale']} (frames resized to that short side) on "
         f"{config['crop']}² training patches, {config['crops_per_frame']} per frame per epoch; random initialisation "
-        f"(no "
-        f"pretrained weights), {config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
-        f"wd {config['weight_decay']} with OneCycle, class weighting `{config['class_weighting']}`, seed "
-        f"{summary['seed']}. Best validation mIoU {summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); "
+        f"(no pretrained weights), {config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
+        f"wd {config['weight_decay']} with OneCycle, loss {loss_text(config)}, seed {summary['seed']}. "
+        f"Best validation mIoU {summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); "
         "this checkpoint holds those weights.",
         "",
         "## Data",
