@@ -183,6 +183,9 @@ sweep() {  # SOURCES RATIOS SEEDS (comma lists)
 }
 stage sweep_real_only sweep "" 0 "$FIRST_SEED"
 FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n 1)
+# The feature network of the KID curve each GAN logs while it trains (default: the same one). A run that
+# changes its segmenter recipe after some GANs have trained keeps theirs here, so every curve stays comparable.
+: "${MONITOR_FEATURES:=$FEATURES}"
 
 # --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
 if [ $((GAN_BATCH % NPROC)) -ne 0 ]; then echo "GAN_BATCH=$GAN_BATCH is not a multiple of NPROC=$NPROC" >&2; exit 2; fi
@@ -221,7 +224,7 @@ print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
   unlabeled=""; [ "$gan" = semanticgan ] && unlabeled="--unlabeled $WORK/data/plant_unlabeled"
   if [ "$GPUS" -gt 1 ]; then  # trained below, all at once as Ray tasks
     printf '  - {out: "%s", data: "%s", steps: %s, preset: "%s", seed: %s, kid_features: "%s"%s}\n' "$run" "$PLANT" \
-      "$GAN_STEPS" "$preset" "$SEED" "$FEATURES" "${unlabeled:+, unlabeled: \"$WORK/data/plant_unlabeled\"}" >> "$PLAN"
+      "$GAN_STEPS" "$preset" "$SEED" "$MONITOR_FEATURES" "${unlabeled:+, unlabeled: \"$WORK/data/plant_unlabeled\"}" >> "$PLAN"
     continue
   fi
   if [ "$done_steps" -lt "$GAN_STEPS" ]; then
@@ -229,7 +232,7 @@ print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
     if [ "$NPROC" -gt 1 ]; then train=("${TORCHRUN:-.venv/bin/torchrun}" --standalone --nproc_per_node "$NPROC" -m wastegan_cli)
     else read -ra train <<< "$WG"; fi
     stage "gan_train_$gan" "${train[@]}" gan train --data "$PLANT" --preset "$preset" --steps "$GAN_STEPS" --out "$run" \
-        --seed "$SEED" --kid-features "$FEATURES" --threads "$THREADS" --device "$DEVICE" $resume $unlabeled
+        --seed "$SEED" --kid-features "$MONITOR_FEATURES" --threads "$THREADS" --device "$DEVICE" $resume $unlabeled
   fi
   generate "$gan"
 done
