@@ -196,3 +196,27 @@ def test_training_with_synthetic_records_the_sample(toy, tmp_path):
     assert data["synthetic"] == str(syn) and data["ratio"] == 2.5 and data["n_synthetic"] == 40
     assert data["synthetic_with_replacement"] is True and data["synthetic_unique"] == 10
     assert summary["data"]["n_synthetic"] == 40
+
+
+def test_region_loss_terms_score_whole_regions_and_train(toy, tmp_path):
+    """The Dice / Lovasz terms add to the cross-entropy, skip ignored pixels, and a run trains with them."""
+    from wastegan.seg.train import SegmentationLoss
+
+    masks = torch.zeros(2, 8, 8, dtype=torch.long)
+    masks[:, :4] = 3
+    masks[0, 0, 0] = 255
+    perfect = torch.full((2, 5, 8, 8), -20.0)
+    perfect.scatter_(1, masks.clamp(max=4).unsqueeze(1), 20.0)
+    wrong = perfect.roll(1, dims=1)
+    weights = torch.ones(5)
+    for region in ("dice", "lovasz"):
+        loss = SegmentationLoss(weights, region)
+        assert loss(perfect, masks) < 1e-3 < loss(wrong, masks) - SegmentationLoss(weights)(wrong, masks)
+    assert float(SegmentationLoss(weights, "dice", weight=0.0)(wrong, masks)) == pytest.approx(
+        float(SegmentationLoss(weights)(wrong, masks)))
+    with pytest.raises(ValueError, match="region_loss"):
+        TrainConfig(region_loss="focal").validate()
+    train_segmenter(load_preset("tiny", epochs=1, region_loss="lovasz"), toy, tmp_path / "lovasz", progress=False)
+    history = json.loads((tmp_path / "lovasz" / "history.json").read_text())
+    assert len(history) == 1 and np.isfinite(history[0]["loss"]) and history[0]["loss"] > 0
+    assert json.loads((tmp_path / "lovasz" / "run.json").read_text())["config"]["region_loss"] == "lovasz"
