@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 from wastegan.data.layout import write_frame
+
+STUDY_SCRIPTS = Path(__file__).resolve().parents[1] / "benchmarks" / "study"
+
+
+def load_study_script(name: str):
+    """A script of benchmarks/study (not a package) imported as a module, for its tests."""
+    spec = importlib.util.spec_from_file_location(name, STUDY_SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def make_toy_frame(rng: np.random.Generator, height: int = 48, width: int = 64):

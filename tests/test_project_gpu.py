@@ -1,15 +1,11 @@
 """The SCALE=gpu projection: stage times from measured GPU figures, and "no GPU measurement" without them."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from conftest import load_study_script
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "study" / "project_gpu.py"
-spec = importlib.util.spec_from_file_location("project_gpu", SCRIPT)
-project_gpu = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(project_gpu)
+project_gpu = load_study_script("project_gpu")
 
 STUDY = {"command": "SCALE=gpu", "seg_scale": 256, "crop": 256, "gans": ["wastegan", "no_limc"],
          "gan_presets": ["wastegan", "no_limc"], "gan_steps": 1000, "gan_batch": 8, "synthetic_pairs": 100,
