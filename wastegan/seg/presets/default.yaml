@@ -12,8 +12,9 @@
 # of over each frame's own classes (seeds 0-2, plant_v1 data, mean ± std): plant test mIoU 0.471 ± 0.008
 # (was 0.477 ± 0.011), lab test 0.345 ± 0.030 (0.331 ± 0.018), metal IoU 0.053 ± 0.009 (0.031 ± 0.008).
 # On the sorting-line world (seeds 0-2, val / plant test / lab test, mean): this recipe 0.417 / 0.416 / 0.281;
-# with a Dice term (region_loss: dice, weight 1) 0.403 / 0.409 / 0.273, so it is not the default; a
-# Lovasz-softmax term at seed 0: 0.422 / 0.437 / 0.277 (this recipe 0.407 / 0.415 / 0.278).
+# with a Dice term (region_loss: dice, weight 1) 0.403 / 0.409 / 0.273; with a Lovasz-softmax term
+# (region_loss: lovasz) 0.426 / 0.425 / 0.269, within one seed-std of this recipe on val and test and below it
+# on lab, with metal 0.042 against 0.038. Neither is the default.
 arch: DeepLabV3Plus
 encoder: tu-mobilenetv3_large_100
 scale: 160
