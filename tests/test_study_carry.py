@@ -68,3 +68,8 @@ def test_restore_keeps_what_the_work_folder_has_and_save_refuses_a_non_study_fol
     carry.restore(pack, work)
     assert (work / "timings.jsonl").read_text() == "newer\n"
     assert carry.main(["save", "--work", str(tmp_path / "empty"), "--pack", str(tmp_path / "p2")]) == 2
+    (work / "study.json").write_text(json.dumps({"command": f"SCALE=cpu WORK={work} bash reproduce.sh"}))
+    carry.save(work, pack, [])
+    with pytest.raises(ValueError, match="made in WORK="):  # the records name the data by the run's own path
+        carry.restore(pack, tmp_path / "elsewhere")
+    carry.restore(pack, work)

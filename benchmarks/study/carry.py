@@ -19,7 +19,8 @@ a frame; ``verify`` refuses a WORK whose re-rendered data differ from the manife
 training states (``checkpoint.pt``, ``last.pt``) and the other cells' checkpoints. An unfinished GAN loses
 its training state, so save when no GAN is halfway (or pass ``--weights 'gan/NAME/checkpoint.pt'``).
 
-``restore`` copies the pack into WORK without overwriting anything there; then the plain
+``restore`` copies the pack into WORK, which must be the run's own WORK path (its records name the data by
+it), without overwriting anything there; then the plain
 ``reproduce.sh`` re-renders the data, verifies them, skips the finished stages and goes on.
 """
 
@@ -28,6 +29,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -84,9 +87,22 @@ def save(work: Path, pack: Path, weights: list[str]) -> None:
           f"into {pack}")
 
 
+def packed_work(pack: Path) -> str | None:
+    """The WORK path the packed run was made in (from its study.json command), or None if unknown."""
+    study = pack / "study.json"
+    if not study.is_file():
+        return None
+    match = re.search(r"\bWORK=(\S+)", json.loads(study.read_text()).get("command", ""))
+    return os.path.normpath(match.group(1)) if match else None
+
+
 def restore(pack: Path, work: Path) -> None:
     if not (pack / MANIFEST).is_file():
         raise ValueError(f"--pack {pack}: no {MANIFEST}, not a pack written by `carry.py save`")
+    made_in = packed_work(pack)
+    if made_in is not None and made_in != os.path.normpath(work):
+        raise ValueError(f"--work {work}: the packed run was made in WORK={made_in}, and its records name the data "
+                         f"by that path; restore into --work {made_in} (relative to the repository root)")
     copied = kept = 0
     for f in sorted(p for p in pack.rglob("*") if p.is_file()):
         target = work / f.relative_to(pack)
