@@ -32,7 +32,6 @@ from wastegan.gan.generator import Generator
 from wastegan.gan.sampling import sample_inputs
 from wastegan.gan.train import load_checkpoint
 from wastegan.hashing import file_sha256
-from wastegan.torch_files import load_torch_file
 
 
 @torch.inference_mode()
@@ -69,10 +68,9 @@ def export_generator(checkpoint: str | os.PathLike, out: str | os.PathLike, weig
     bookkeeping. ``gan generate`` and ``gan quality`` read the file like a checkpoint."""
     if weights not in WEIGHTS:
         raise ValueError(f"--weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
-    sampler = _sampler_file(checkpoint)
-    if sampler is not None:
-        return _copy_sampler(checkpoint, sampler, out, weights, mask_prior_data)
-    ckpt = load_checkpoint(checkpoint)
+    ckpt = load_checkpoint(checkpoint, also=(SAMPLER_FORMAT,))
+    if ckpt["format"] == SAMPLER_FORMAT:
+        return _copy_sampler(checkpoint, ckpt, out, weights, mask_prior_data)
     state = ckpt["generator_ema" if weights == "ema" else "generator"]
     prior = None
     if mask_prior_data is not None:
@@ -94,15 +92,6 @@ def export_generator(checkpoint: str | os.PathLike, out: str | os.PathLike, weig
     info["source"] = str(Path(checkpoint).resolve())
     return info
 
-
-
-def _sampler_file(path: str | os.PathLike) -> dict | None:
-    """The contents of ``path`` if it is a sampler file, else None (a training checkpoint, or an error
-    that ``load_checkpoint`` reports)."""
-    if not Path(path).is_file():
-        return None
-    content = load_torch_file(path, "WasteGAN checkpoint")
-    return content if isinstance(content, dict) and content.get("format") == SAMPLER_FORMAT else None
 
 
 def _copy_sampler(source: str | os.PathLike, sampler: dict, out: str | os.PathLike, weights: str,

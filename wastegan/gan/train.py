@@ -125,13 +125,14 @@ def _as_tuple(x):
     return tuple(_as_tuple(v) for v in x) if isinstance(x, (list, tuple)) else x
 
 
-def load_checkpoint(path: str | Path) -> dict:
-    """Read a training checkpoint (tensors and builtins only), checking its format."""
+def load_checkpoint(path: str | Path, also: tuple[str, ...] = ()) -> dict:
+    """Read a training checkpoint (tensors and builtins only), checking its format; ``also`` names other
+    formats the caller accepts (a sampler file, for ``gan export``)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     ckpt = load_torch_file(path, "WasteGAN checkpoint")
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in (CHECKPOINT_FORMAT, *also):
         raise ValueError(f"{path}: not a WasteGAN GAN checkpoint (expected format {CHECKPOINT_FORMAT!r})")
     return ckpt
 

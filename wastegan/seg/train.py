@@ -164,10 +164,6 @@ class SegmentationLoss(torch.nn.Module):
         return loss
 
 
-def build_criterion(cfg: TrainConfig, class_weights: torch.Tensor) -> SegmentationLoss:
-    return SegmentationLoss(class_weights, cfg.region_loss, cfg.region_loss_weight)
-
-
 def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
@@ -351,7 +347,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
-    criterion = build_criterion(cfg, torch.from_numpy(data.weights).to(device))
+    criterion = SegmentationLoss(torch.from_numpy(data.weights).to(device), cfg.region_loss, cfg.region_loss_weight)
     best = BestWeights()
     history: list[dict[str, Any]] = []
     start_epoch = 0
