@@ -70,21 +70,97 @@ def test_selection_uses_validation_and_only_fully_seeded_ratios(tmp_path, collec
                                                  "ratios": [0.0, 1.0, 2.5, 5.0]}))
     selection = collect.select(work)
     role = selection["roles"]["wastegan"]
-    assert role["ratio"] == 1.0 and role["trial_name"] == "wastegan_r1"
+    assert role["ratio"] == 1.0 and role["trial_name"] == "wastegan_r1_s0"
     assert role["checkpoint"] == "/runs/wastegan/1/0/best.pt"
+    # every seed's segmenter of the chosen ratio goes on the robot, named by its seed
+    assert [(r["seed"], r["trial_name"], r["checkpoint"]) for r in role["seeds"]] == [
+        (s, f"wastegan_r1_s{s}", f"/runs/wastegan/1/{s}/best.pt") for s in range(3)]
+    assert [r["trial_name"] for r in selection["roles"]["oracle"]["seeds"]] == ["oracle"]
     assert selection["candidates"]["wastegan"]["5"]["competes"] is False
     assert selection["roles"]["no_aug"]["checkpoint"] == "/runs/real/0/0/best.pt"
     assert json.loads((work / "selection.json").read_text())["roles"]["wastegan"]["ratio"] == 1.0
 
 
+def trial_rate(k: int, n: int) -> dict:
+    return {"k": k, "n": n, "value": k / n, "low": 0.0, "high": 1.0}
+
+
+def trials_summary(counts: dict[str, tuple[int, int, int]], suffix: str = "") -> dict:
+    """A `sim trials` summary: {segmenter: (A_C k, A_G k, FPR k)} out of 20 contaminant / 10 paper-only runs."""
+    segs = {name + suffix: {"a_c": trial_rate(c, 20), "a_g": trial_rate(g, 20), "fpr": trial_rate(f, 10)}
+            for name, (c, g, f) in counts.items()}
+    names = list(segs)
+    comps = [{"a": a, "b": b, **{m: {"p_value": 0.5} for m in ("a_c", "a_g", "fpr")}}
+             for i, a in enumerate(names) for b in names[i + 1:]]
+    return {"segmenters": segs, "comparisons": comps}
+
+
+def seeded_selection() -> dict:
+    def role(name: str, seeds=(0, 1, 2)) -> dict:
+        runs = [{"seed": s, "trial_name": f"{name}_s{s}", "checkpoint": f"/{name}/{s}.pt"} for s in seeds]
+        return {"trial_name": runs[0]["trial_name"], "checkpoint": runs[0]["checkpoint"], "seeds": runs}
+    return {"roles": {"no_aug": role("no_aug"), "wastegan": role("wastegan_r1"),
+                      "oracle": {"trial_name": "oracle", "checkpoint": "oracle",
+                                 "seeds": [{"seed": None, "trial_name": "oracle", "checkpoint": "oracle"}]}}}
+
+
+SEEDED_COUNTS = {"no_aug_s0": (4, 4, 9), "no_aug_s1": (6, 5, 8), "no_aug_s2": (5, 3, 10),
+                 "wastegan_r1_s0": (8, 6, 5), "wastegan_r1_s1": (9, 7, 4), "wastegan_r1_s2": (10, 8, 6),
+                 "oracle": (20, 15, 0)}
+
+
+def test_robot_rates_pool_a_roles_seeds_and_pair_differences_by_seed(collect):
+    summary = trials_summary(SEEDED_COUNTS)
+    roles = collect.role_trials(summary, seeded_selection())
+    assert list(roles) == ["no_aug", "wastegan", "oracle"]
+    w = roles["wastegan"]
+    assert w["seeds"] == [0, 1, 2] and w["per_seed"]["a_c"] == pytest.approx([0.40, 0.45, 0.50])
+    assert (w["pooled"]["a_c"]["k"], w["pooled"]["a_c"]["n"]) == (27, 60)  # Wilson interval over all its runs
+    assert w["pooled"]["a_c"]["low"] < 27 / 60 < w["pooled"]["a_c"]["high"]
+    assert w["mean"]["a_c"] == pytest.approx(0.45) and w["std"]["a_c"] == pytest.approx(0.05)
+
+    d = collect.role_difference(summary, roles, "wastegan", "no_aug", "a_c")
+    assert d["per_seed_points"] == pytest.approx([20.0, 15.0, 25.0])  # seed s against seed s
+    half = 4.302652729911275 * 5.0 / math.sqrt(3)
+    assert d["ci95_points"] == pytest.approx([20.0 - half, 20.0 + half])
+    assert collect.separated(d) and d["per_seed_mcnemar_p"] == [0.5, 0.5, 0.5]
+    # FPR: 5/4/6 against 9/8/10 paper-only picks out of 10, lower for wasteGAN at every seed
+    assert collect.role_difference(summary, roles, "wastegan", "no_aug", "fpr")["mean_points"] == pytest.approx(-40.0)
+    # the oracle ran once: it is paired with each seed of the other role
+    gap = collect.role_difference(summary, roles, "oracle", "wastegan", "a_g")
+    assert gap["per_seed_points"] == pytest.approx([45.0, 40.0, 35.0])
+
+    text = "\n".join(collect.describe_trials(roles, collect.role_comparisons(summary, roles)))
+    assert "A_C (higher is better; best first; pooled over 3 segmenter seed(s)): wastegan 0.45, no_aug 0.25" in text
+    assert "has the paper's ranking" in text
+    assert "wastegan vs no_aug: A_C +20 pp (per seed +20, +15, +25" in text
+    table = "\n".join(collect.table_i(roles, collect.role_comparisons(summary, roles), {}))
+    assert "| wasteGAN (best ratio) |  | 0, 1, 2 | 0.45" in table and "0.45 ± 0.05 / 0.35 ± 0.05 / 0.50 ± 0.10" in table
+    assert "| wastegan − no_aug | A_C | +20.0, +15.0, +25.0 | +20.0 |" in table
+
+
+def test_robot_differences_within_seed_noise_are_not_called(collect):
+    counts = {**SEEDED_COUNTS, "wastegan_r1_s0": (3, 4, 9), "wastegan_r1_s1": (9, 5, 8), "wastegan_r1_s2": (5, 3, 10)}
+    summary = trials_summary(counts)
+    roles = collect.role_trials(summary, seeded_selection())
+    d = collect.role_difference(summary, roles, "wastegan", "no_aug", "a_c")
+    assert d["per_seed_points"] == pytest.approx([-5.0, 15.0, 0.0]) and not collect.separated(d)
+    assert collect.difference_verdict(d) == "not distinguishable from seed-to-seed noise"
+    text = "\n".join(collect.describe_trials(roles, collect.role_comparisons(summary, roles)))
+    assert ("A_C (higher is better; best first; pooled over 3 segmenter seed(s)): wastegan 0.28, no_aug 0.25 — has "
+            "the paper's order in its point estimates, but no pair differs by more than the seed noise") in text
+
+
 def test_tuned_operating_points_table(collect):
     study = {"tuning": {"fpr_limit": 0.1, "seed": 1000, "trials": 12, "runs_per_trial": 12, "paper_only_runs": 10}}
-    rate = {"k": 9, "n": 12, "value": 0.75, "low": 0.47, "high": 0.91}
-    tuned = {"segmenters": {"no_aug_tuned": {"a_c": rate, "a_g": rate, "fpr": {**rate, "k": 0, "value": 0.0}}}}
     tunes = {"no_aug": {"best": {"params": {"threshold_complement": 0.05, "min_area_px": 40}}},
              "wastegan": {"best": None, "lowest_fpr": 0.3}}
-    text = "\n".join(collect.tuned_section(study, tuned, tunes))
+    tuned = trials_summary({"no_aug_s0": (9, 8, 0), "no_aug_s1": (10, 9, 1), "no_aug_s2": (8, 8, 0)}, "_tuned")
+    roles = collect.role_trials(tuned, seeded_selection(), "_tuned")
+    assert roles["no_aug"]["trial_names"] == ["no_aug_s0_tuned", "no_aug_s1_tuned", "no_aug_s2_tuned"]
+    text = "\n".join(collect.tuned_section(study, {"roles": roles, "comparisons": []}, tunes))
     assert "FPR <= 0.1 on the scenes of protocol seed 1000" in text
-    assert "| no_aug | threshold_complement 0.05, min_area_px 40 |" in text
-    assert "| wastegan | none met the FPR limit (lowest FPR 0.3)" in text
-    assert collect.tuned_section({}, None, {}) == []
+    assert "- no_aug: threshold_complement 0.05, min_area_px 40" in text
+    assert "- wastegan: none met the FPR limit (lowest FPR 0.3)" in text
+    assert "| no augmentation |  | 0, 1, 2 | 0.45 [" in text
+    assert collect.tuned_section({}, {"roles": {}, "comparisons": []}, {}) == []

@@ -5,11 +5,11 @@
 
 Selection rule (fixed before any test number is looked at): for each of wasteGAN and semanticGAN, among
 the ratios > 0 run at the most seeds, the one with the highest mean VALIDATION mIoU over seeds (ties: the
-smaller ratio); the robot trials use that ratio's checkpoint of the first seed, and no-aug is the
-real-only cell of the first seed. Every sentence of the findings section is derived from the measured
-numbers; differences in mIoU are paired by seed (each seed's augmented cells against the same seed's
-real-only cell) and called distinguishable from noise only when the 95% t-interval over seeds excludes
-zero.
+smaller ratio); the robot trials use that ratio's checkpoint of every seed (the first seed's is tuned and
+shipped), and no-aug is the real-only cells. Every sentence of the findings section is derived from the
+measured numbers. Differences in mIoU are paired by seed (each seed's augmented cells against the same
+seed's real-only cell), and so are differences in the robot's rates (each seed's segmenters ran the same
+scenes); either is called distinguishable from noise only when the 95% t-interval over seeds excludes zero.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from scipy import stats as scipy_stats
 
+from drake_systems.trials.metrics import wilson_rate
 from wastegan.atomic import copy_file, write_json, write_text
 from wastegan.classes import CLASS_NAMES
 from wastegan.data.layout import DatasetError, list_frames
@@ -86,18 +87,25 @@ def paired_gain(cells: list[dict], a: str, b: str, ratios: list[float], test: st
         return None
     seeds = max((set(d) for d in diffs.values()), key=lambda d: (len(d), sorted(d)))
     used = sorted(r for r, d in diffs.items() if seeds <= d.keys())
-    values = np.array([np.mean([diffs[r][seed] for r in used]) for seed in sorted(seeds)])
-    n = len(values)
-    mean = float(values.mean())
-    result = {"a": a, "b": b, "test": test, "mean_points": mean, "seeds": sorted(seeds), "n_seeds": n,
-              "ratios": used, "per_seed_points": values.tolist(),
-              "std_points": float(values.std(ddof=1)) if n > 1 else None, "ci95_points": None, "p_value": None}
+    values = [float(np.mean([diffs[r][seed] for r in used])) for seed in sorted(seeds)]
+    spread = seed_interval(values)
+    return {"a": a, "b": b, "test": test, "mean_points": spread["mean"], "seeds": sorted(seeds),
+            "n_seeds": spread["n"], "ratios": used, "per_seed_points": values, "std_points": spread["std"],
+            "ci95_points": spread["ci95"], "p_value": spread["p_value"]}
+
+
+def seed_interval(values: list[float]) -> dict[str, Any]:
+    """Mean of per-seed values with the sample std and the 95% t-interval over seeds (None with one seed),
+    and the one-sample t-test p-value against zero (None when every seed gives the same value)."""
+    v = np.asarray(values, dtype=float)
+    n = len(v)
+    out = {"n": n, "mean": float(v.mean()), "std": None, "ci95": None, "p_value": None}
     if n > 1:
-        sem = values.std(ddof=1) / math.sqrt(n)
+        sem = v.std(ddof=1) / math.sqrt(n)
         half = float(scipy_stats.t.ppf(0.975, n - 1) * sem)
-        result["ci95_points"] = [mean - half, mean + half]
-        result["p_value"] = float(scipy_stats.ttest_1samp(values, 0.0).pvalue) if sem > 0 else None
-    return result
+        out.update(std=float(v.std(ddof=1)), ci95=[out["mean"] - half, out["mean"] + half],
+                   p_value=float(scipy_stats.ttest_1samp(v, 0.0).pvalue) if sem > 0 else None)
+    return out
 
 
 def select(work: Path) -> dict[str, Any]:
@@ -107,17 +115,18 @@ def select(work: Path) -> dict[str, Any]:
     seeds = study["seeds"]
     first = seeds[0]
 
-    def checkpoint(source: str, ratio: float) -> str:
-        have = sorted(c["seed"] for c in cells if c["source"] == source and math.isclose(c["ratio"], ratio))
-        if not have:
+    def role(source: str, ratio: float, name: str, **extra: Any) -> dict[str, Any]:
+        """The role's checkpoint of every study seed that has the cell; the first of them is the role's own
+        (tuned, shipped)."""
+        by_seed = {c["seed"]: str(Path(c["run"]) / "best.pt") for c in cells
+                   if c["source"] == source and math.isclose(c["ratio"], ratio) and c["seed"] in seeds}
+        if not by_seed:
             raise SystemExit(f"error: no finished sweep cell for {source} at ratio {ratio:g} in {work / 'sweep'}")
-        seed = first if first in have else have[0]
-        cell = next(c for c in cells if c["source"] == source and math.isclose(c["ratio"], ratio)
-                    and c["seed"] == seed)
-        return str(Path(cell["run"]) / "best.pt")
+        runs = [{"seed": s, "trial_name": f"{name}_s{s}", "checkpoint": by_seed[s]} for s in seeds if s in by_seed]
+        return {"source": source, "ratio": ratio, "trial_name": runs[0]["trial_name"],
+                "checkpoint": runs[0]["checkpoint"], "seeds": runs, **extra}
 
-    roles: dict[str, Any] = {"no_aug": {"source": REAL_ONLY, "ratio": 0.0, "trial_name": "no_aug",
-                                        "checkpoint": checkpoint(REAL_ONLY, 0.0)}}
+    roles: dict[str, Any] = {"no_aug": role(REAL_ONLY, 0.0, "no_aug")}
     candidates = {}
     for source in ("wastegan", "semanticgan"):
         if source not in study["gans"]:
@@ -131,16 +140,18 @@ def select(work: Path) -> dict[str, Any]:
         best = max(sorted(means), key=lambda r: means[r])  # sorted + strict max: ties go to the smaller ratio
         candidates[source] = {f"{r:g}": {"val_miou_mean": float(np.mean(list(v.values()))), "n_seeds": len(v),
                                          "competes": r in means} for r, v in table.items()}
-        roles[source] = {"source": source, "ratio": best, "trial_name": f"{source}_r{best:g}",
-                         "checkpoint": checkpoint(source, best), "val_miou_mean": means[best]}
-    roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle"}
+        roles[source] = role(source, best, f"{source}_r{best:g}", val_miou_mean=means[best])
+    roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle",
+                       "seeds": [{"seed": None, "trial_name": "oracle", "checkpoint": "oracle"}]}
     selection = {"rule": "per source, among the ratios > 0 run at the most seeds, the one with the highest mean "
-                         "validation mIoU over seeds (ties: the smaller ratio); the checkpoint of the first seed at "
-                         "that ratio; no-aug = the real-only cell of the first seed. No test split is used.",
+                         "validation mIoU over seeds (ties: the smaller ratio); that ratio's checkpoint of every "
+                         "seed goes on the robot, the first seed's being the one tuned and shipped; no-aug = the "
+                         "real-only cells. No test split is used.",
                  "first_seed": first, "roles": roles, "candidates": candidates}
     write_json(work / "selection.json", selection)
-    for name, role in roles.items():
-        print(f"{name:12s} -> {role['trial_name']}: {role['checkpoint']}")
+    for name, r in roles.items():
+        for run in r["seeds"]:
+            print(f"{name:12s} -> {run['trial_name']}: {run['checkpoint']}")
     return selection
 
 
@@ -292,6 +303,103 @@ def find_gain(seg: dict, test: str, a: str, b: str) -> dict | None:
     return next((g for g in seg["gains"].get(test, []) if g["a"] == a and g["b"] == b), None)
 
 
+# --- robot trials per role, over its seeds ---------------------------------------------------------------
+
+TRIAL_ROLES = ("no_aug", "semanticgan", "wastegan", "oracle")
+
+
+def role_runs(role: dict) -> list[dict]:
+    """The role's trial segmenters, one per seed (a selection written before seeds were recorded: one)."""
+    return role.get("seeds") or [{"seed": None, "trial_name": role["trial_name"], "checkpoint": role["checkpoint"]}]
+
+
+def role_trials(summary: dict | None, selection: dict | None, suffix: str = "") -> dict[str, Any]:
+    """Each role's robot rates from a trials summary (its segmenters named trial_name + suffix): per seed,
+    pooled over the seeds (Wilson interval over all their runs; the seeds share the scenes, so the interval is
+    that of one set of runs made several times) and mean ± std over the seeds."""
+    if not summary or not selection:
+        return {}
+    segs = summary["segmenters"]
+    out: dict[str, Any] = {}
+    for name in TRIAL_ROLES:
+        info = selection["roles"].get(name)
+        runs = [r for r in role_runs(info) if r["trial_name"] + suffix in segs] if info else []
+        if not runs:
+            continue
+        entry: dict[str, Any] = {"seeds": [r["seed"] for r in runs], "trial_names": [r["trial_name"] + suffix
+                                                                                   for r in runs],
+                                 "per_seed": {}, "pooled": {}, "mean": {}, "std": {}}
+        for metric in METRIC_LABELS:
+            rates = [segs[r["trial_name"] + suffix][metric] for r in runs]
+            entry["per_seed"][metric] = [x["value"] for x in rates]
+            entry["pooled"][metric] = wilson_rate(sum(x["k"] for x in rates), sum(x["n"] for x in rates)).to_dict()
+            values = [x["value"] for x in rates if x["value"] is not None]
+            spread = seed_interval(values) if values else {"mean": None, "std": None}
+            entry["mean"][metric], entry["std"][metric] = spread["mean"], spread["std"]
+        out[name] = entry
+    return out
+
+
+def role_difference(summary: dict, roles: dict[str, Any], a: str, b: str, metric: str) -> dict[str, Any] | None:
+    """rate(a) − rate(b) paired by seed (each seed's segmenters ran the same scenes), mean ± 95% t-interval over
+    the seeds; a role with a single set of runs (the oracle) is paired with each seed of the other. Beside it,
+    each seed's exact McNemar p-value on its paired runs (from the trials summary)."""
+    ra, rb = roles.get(a), roles.get(b)
+    if not ra or not rb:
+        return None
+    pairs = []  # (seed, trial name of a, trial name of b)
+    for seed, name in zip(ra["seeds"], ra["trial_names"]):
+        if len(rb["seeds"]) == 1 or seed is None:
+            for other in (rb["trial_names"] if seed is None else rb["trial_names"][:1]):
+                pairs.append((seed, name, other))
+        elif seed in rb["seeds"]:
+            pairs.append((seed, name, rb["trial_names"][rb["seeds"].index(seed)]))
+    segs = summary["segmenters"]
+    diffs, p_values = [], []
+    for _seed, name_a, name_b in pairs:
+        va, vb = segs[name_a][metric]["value"], segs[name_b][metric]["value"]
+        if va is None or vb is None:
+            continue
+        diffs.append(100.0 * (va - vb))
+        comp = next((c for c in summary["comparisons"] if {c["a"], c["b"]} == {name_a, name_b}), None)
+        p_values.append(None if comp is None else comp[metric]["p_value"])
+    if not diffs:
+        return None
+    spread = seed_interval(diffs)
+    return {"a": a, "b": b, "metric": metric, "per_seed_points": diffs, "mean_points": spread["mean"],
+            "std_points": spread["std"], "ci95_points": spread["ci95"], "n_seeds": spread["n"],
+            "per_seed_mcnemar_p": p_values}
+
+
+def role_comparisons(summary: dict | None, roles: dict[str, Any]) -> list[dict[str, Any]]:
+    """The differences the paper's Table I orders (and the oracle's gap), for every metric."""
+    if not summary:
+        return []
+    out = []
+    for a, b in (("wastegan", "no_aug"), ("wastegan", "semanticgan"), ("semanticgan", "no_aug"),
+                 ("oracle", "wastegan"), ("oracle", "no_aug")):
+        for metric in METRIC_LABELS:
+            d = role_difference(summary, roles, a, b, metric)
+            if d is not None:
+                out.append(d)
+    return out
+
+
+def separated(d: dict[str, Any] | None) -> bool:
+    """A difference only when its interval over seeds excludes zero (the rule of the mIoU gains)."""
+    return d is not None and d["ci95_points"] is not None and (d["ci95_points"][0] > 0 or d["ci95_points"][1] < 0)
+
+
+def difference_verdict(d: dict[str, Any]) -> str:
+    if d["ci95_points"] is None:
+        return "one seed: no seed-noise estimate"
+    return "larger than the seed-to-seed noise" if separated(d) else "not distinguishable from seed-to-seed noise"
+
+
+def find_difference(comparisons: list[dict[str, Any]], metric: str, a: str, b: str) -> dict[str, Any] | None:
+    return next((c for c in comparisons if c["metric"] == metric and {c["a"], c["b"]} == {a, b}), None)
+
+
 # --- sentences from numbers -------------------------------------------------------------------------------
 
 def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
@@ -331,63 +439,60 @@ def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
     return f"{text}: {verdict}{agree}."
 
 
-def describe_trials(trials: dict | None, selection: dict | None) -> list[str]:
-    if not trials or not selection:
-        return ["Robot trials: not run yet."]
-    segs = trials["segmenters"]
-    names = {role: r["trial_name"] for role, r in selection["roles"].items() if r["trial_name"] in segs}
+def describe_trials(roles: dict[str, Any], comparisons: list[dict[str, Any]], where: str = "") -> list[str]:
+    if not roles:
+        return [f"Robot trials{where}: not run yet."]
     out = []
     for metric, label in METRIC_LABELS.items():
-        roles = [r for r in ("no_aug", "semanticgan", "wastegan") if r in names and segs[names[r]][metric]["n"]]
-        if len(roles) < 2:
+        present = [r for r in ("no_aug", "semanticgan", "wastegan") if r in roles
+                   and roles[r]["pooled"][metric]["n"]]
+        if len(present) < 2:
             continue
         sign = 1.0 if metric != "fpr" else -1.0  # "better" = higher A_C/A_G, lower FPR
-        ours = {r: sign * segs[names[r]][metric]["value"] for r in roles}
-        paper = {r: sign * PAPER_TABLE_I[r][metric] for r in roles}
-        values = ", ".join(f"{r} {segs[names[r]][metric]['value']:.2f}" for r in sorted(roles, key=lambda r: -ours[r]))
-        pairs = [(a, b) for a in roles for b in roles if paper[a] > paper[b]]  # the paper's strict orderings
+        value = {r: roles[r]["pooled"][metric]["value"] for r in present}
+        ours = {r: sign * value[r] for r in present}
+        paper = {r: sign * PAPER_TABLE_I[r][metric] for r in present}
+        n_seeds = {len(roles[r]["seeds"]) for r in present}
+        values = ", ".join(f"{r} {value[r]:.2f}" for r in sorted(present, key=lambda r: -ours[r]))
+        pairs = [(a, b) for a in present for b in present if paper[a] > paper[b]]  # the paper's strict orderings
+        distinct = [(a, b) for a, b in pairs if separated(find_difference(comparisons, metric, a, b))]
         reversed_ = [(a, b) for a, b in pairs if ours[a] < ours[b]]
         tied = [(a, b) for a, b in pairs if ours[a] == ours[b]]
-        significant = {frozenset((c["a"], c["b"])) for c in trials["comparisons"]
-                       if c[metric]["p_value"] is not None and c[metric]["p_value"] < ALPHA}
-        if reversed_ and any(frozenset((names[a], names[b])) in significant for a, b in reversed_):
+        if any(pair in distinct for pair in reversed_):
             verdict = "DISAGREES with the paper: here " + ", ".join(f"{b} beats {a}" for a, b in reversed_)
         elif reversed_:
             verdict = ("the point estimates reverse the paper's order (" + ", ".join(
-                f"{b} above {a}" for a, b in reversed_) + "), but no reversed pair differs significantly "
-                "in the paired test")
+                f"{b} above {a}" for a, b in reversed_) + "), but no reversed pair differs by more than the "
+                "seed-to-seed noise")
         elif tied:
             verdict = "does not separate what the paper separates (" + ", ".join(
                 f"{a} vs {b}" for a, b in tied) + " tie here)"
+        elif pairs and not distinct:
+            verdict = "has the paper's order in its point estimates, but no pair differs by more than the seed noise"
         else:
             verdict = "has the paper's ranking"
-        out.append(f"{label} ({'higher' if sign > 0 else 'lower'} is better; best first): {values} — "
-                   f"{verdict}; the paper: " + ", ".join(f"{r} {PAPER_TABLE_I[r][metric]:.2f}" for r in
-                                                          sorted(roles, key=lambda r: -paper[r])) + ".")
+        seeds = "/".join(str(n) for n in sorted(n_seeds))
+        out.append(f"{label}{where} ({'higher' if sign > 0 else 'lower'} is better; best first; pooled over "
+                   f"{seeds} segmenter seed(s)): {values} — {verdict}; the paper: " + ", ".join(
+                       f"{r} {PAPER_TABLE_I[r][metric]:.2f}" for r in sorted(present, key=lambda r: -paper[r])) + ".")
     for a, b in (("wastegan", "no_aug"), ("wastegan", "semanticgan")):
-        if a not in names or b not in names:
-            continue
-        comp = next((c for c in trials["comparisons"] if {c["a"], c["b"]} == {names[a], names[b]}), None)
-        if comp is None:
-            continue
         parts = []
-        for metric, label in METRIC_LABELS.items():
-            c = comp[metric]
-            if c["difference"] is None:
+        for c in comparisons:
+            if (c["a"], c["b"]) != (a, b):
                 continue
-            diff = c["difference"] if comp["a"] == names[a] else -c["difference"]
-            sig = "significant" if c["p_value"] is not None and c["p_value"] < ALPHA else "not significant"
-            parts.append(f"{label} {100 * diff + 0.0:+.0f} pp (exact McNemar p = {c['p_value']:.3g}, {sig}, "
-                         f"{c['n_pairs']} paired runs)")
+            ci = ("" if c["ci95_points"] is None else
+                  f", 95% CI over seeds [{c['ci95_points'][0]:+.0f}, {c['ci95_points'][1]:+.0f}]")
+            per_seed = ", ".join(f"{v:+.0f}" for v in c["per_seed_points"])
+            parts.append(f"{METRIC_LABELS[c['metric']]} {c['mean_points']:+.0f} pp (per seed {per_seed}{ci}: "
+                         f"{difference_verdict(c)})")
         if parts:
-            out.append(f"{a} vs {b}: " + "; ".join(parts) + ".")
-    if "oracle" in names and "wastegan" in names:
-        o, w = segs[names["oracle"]]["a_g"], segs[names["wastegan"]]["a_g"]
-        if o["n"] and w["n"]:
-            out.append(f"The oracle (ground-truth masks) reaches A_G {o['value']:.2f} against {w['value']:.2f} for "
-                       f"wasteGAN, a gap of {o['value'] - w['value']:+.2f} that perception accounts for; the "
-                       f"oracle's own misses ({1 - o['value']:.2f} of its runs) are grasping/transport failures "
-                       f"of the cell.")
+            out.append(f"{a} vs {b}{where}: " + "; ".join(parts) + ".")
+    gap = next((c for c in comparisons if (c["a"], c["b"]) == ("oracle", "wastegan") and c["metric"] == "a_g"), None)
+    if gap and "oracle" in roles:
+        oracle = roles["oracle"]["pooled"]["a_g"]["value"]
+        out.append(f"The oracle (ground-truth masks){where} reaches A_G {oracle:.2f}, {gap['mean_points']:+.0f} pp "
+                   f"above wasteGAN's segmenters, a gap that perception accounts for; the oracle's own misses "
+                   f"({1 - oracle:.2f} of its runs) are grasping/transport failures of the cell.")
     return out
 
 
@@ -396,7 +501,7 @@ def describe_plan(plan: list[dict]) -> str:
                      f"{', '.join(map(str, g['seeds']))}" for g in plan)
 
 
-def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None,
+def findings(study: dict, data: dict, gans: dict, seg: dict, robot: dict[str, Any],
              selection: dict | None) -> list[str]:
     out = [f"Scale of this run: frames at short side {study['seg_scale']} px, GANs and segmenters trained on "
            f"{study['crop']}² patches of them (the paper: 256² GAN images), "
@@ -475,39 +580,74 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, trials: dict | None
             role = selection["roles"].get(source)
             if role:
                 out.append(f"Best {source} ratio by validation mIoU: {role['ratio']:g} "
-                           f"(mean val mIoU {role['val_miou_mean']:.3f}); this is the segmenter used on the robot.")
-    out += describe_trials(trials, selection)
+                           f"(mean val mIoU {role['val_miou_mean']:.3f}); its segmenters of "
+                           f"{len(role_runs(role))} seed(s) are the ones used on the robot.")
+    out += describe_trials(robot["default"]["roles"], robot["default"]["comparisons"])
+    if robot["tuned"]["roles"]:
+        out += describe_trials(robot["tuned"]["roles"], robot["tuned"]["comparisons"], " at the tuned operating point")
     return out
 
 
 # --- Markdown -----------------------------------------------------------------------------------------------
 
-def tuned_section(study: dict, tuned: dict | None, tunes: dict[str, dict]) -> list[str]:
-    """Table I again at each learned segmenter's tuned operating point (FPR <= the limit on validation scenes)."""
+def fmt_spread(mean: float | None, std: float | None) -> str:
+    if mean is None:
+        return "n/a"
+    return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def table_i(roles: dict[str, Any], comparisons: list[dict[str, Any]], first_column: dict[str, str]) -> list[str]:
+    """Table I (pooled rates, per-seed spread, the paper) and the seed-paired differences between roles."""
+    lines = ["| segmenter | | seeds | A_C | A_G | FPR | mean ± std over seeds (A_C / A_G / FPR) | "
+             "paper A_C / A_G / FPR |", "|---|---|---|---|---|---|---|---|"]
+    for role, r in roles.items():
+        p = PAPER_TABLE_I.get(role)
+        paper = "—" if p is None else f"{p['a_c']:.2f} / {p['a_g']:.2f} / {p['fpr']:.2f}"
+        seeds = ", ".join("—" if x is None else str(x) for x in r["seeds"])
+        spread = " / ".join(fmt_spread(r["mean"][m], r["std"][m]) for m in ("a_c", "a_g", "fpr"))
+        lines.append(f"| {ROLE_LABELS[role]} | {first_column.get(role, '')} | {seeds} | "
+                     + " | ".join(fmt_rate(r["pooled"][m]) for m in ("a_c", "a_g", "fpr")) + f" | {spread} | {paper} |")
+    if comparisons:
+        lines += ["", "Differences between roles, paired by seed (each seed's segmenters ran the same scenes): "
+                  "per-seed A − B, their mean with the 95% t-interval over seeds, and each seed's exact McNemar "
+                  "p-value on its paired runs.", "",
+                  "| A − B | metric | per seed (pp) | mean (pp) | 95% CI over seeds | verdict | McNemar p per seed |",
+                  "|---|---|---|---|---|---|---|"]
+        for c in comparisons:
+            ci = "n/a" if c["ci95_points"] is None else f"[{c['ci95_points'][0]:+.1f}, {c['ci95_points'][1]:+.1f}]"
+            ps = ", ".join("n/a" if v is None else f"{v:.3g}" for v in c["per_seed_mcnemar_p"])
+            lines.append(f"| {c['a']} − {c['b']} | {METRIC_LABELS[c['metric']]} | "
+                         f"{', '.join(f'{v:+.1f}' for v in c['per_seed_points'])} | {c['mean_points']:+.1f} | {ci} | "
+                         f"{difference_verdict(c)} | {ps} |")
+    return lines
+
+
+def tuned_section(study: dict, robot_tuned: dict[str, Any], tunes: dict[str, dict]) -> list[str]:
+    """Table I again at each learned role's tuned operating point (FPR <= the limit on validation scenes)."""
     tuning = study.get("tuning")
     if not tuning or not tuning.get("trials"):
         return []
     lines = ["", f"### At a tuned operating point (FPR <= {tuning['fpr_limit']:g} on the scenes of protocol seed "
              f"{tuning['seed']}, {tuning['trials']} sim tune trials of {tuning['runs_per_trial']} + "
-             f"{tuning['paper_only_runs']} runs)", ""]
+             f"{tuning['paper_only_runs']} runs)", "",
+             "Each role's operating point is tuned once, with its first seed's segmenter on the validation scenes, "
+             "and then used by all its seeds' segmenters on the test scenes (the temperature-scaled scores make "
+             "one threshold mean the same probability for each).", ""]
     if not tunes:
         return lines + ["Not run yet."]
-    lines += ["| segmenter | operating point (validation) | A_C | A_G | FPR |", "|---|---|---|---|---|"]
-    segs = (tuned or {}).get("segmenters", {})
+    points = {}
     for name, summary in tunes.items():
         best = summary.get("best")
-        if not best:
-            lowest = summary.get("lowest_fpr", "n/a")
-            lines.append(f"| {name} | none met the FPR limit (lowest FPR {lowest}) | — | — | — |")
-            continue
-        point = ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in best["params"].items())
-        s = segs.get(f"{name}_tuned")
-        rates = ("not run yet", "", "") if s is None else (fmt_rate(s["a_c"]), fmt_rate(s["a_g"]), fmt_rate(s["fpr"]))
-        lines.append(f"| {name} | {point} | {' | '.join(rates)} |")
-    return lines
+        points[name] = (f"none met the FPR limit (lowest FPR {summary.get('lowest_fpr', 'n/a')})" if not best else
+                        ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                                  for k, v in best["params"].items()))
+    lines += ["Operating points (validation):", ""] + [f"- {name}: {point}" for name, point in points.items()] + [""]
+    if not robot_tuned["roles"]:
+        return lines + ["Trials at the tuned points: not run yet."]
+    return lines + table_i(robot_tuned["roles"], robot_tuned["comparisons"], {})
 
 
-def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, found, tuned_lines=()) -> str:
+def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, found, tuned_lines=()) -> str:
     lines = ["# Results: the paper's evaluation on the embedded benchmark", "",
              f"Produced by `{study['command']}` (benchmarks/study/reproduce.sh) and collected by "
              "benchmarks/study/collect_results.py; machine-readable copy: [results.json](results.json).", "",
@@ -582,31 +722,15 @@ def markdown(study, times, elapsed, data, gans, seg, selection, trials, bars, fo
     lines += ["", "## Robot trials (the paper's Table I)", ""]
     if selection:
         lines += [f"Selection: {selection['rule']}", ""]
-    if trials:
-        segs = trials["segmenters"]
+    if robot["default"]["roles"]:
         lines += [f"{study['trial_runs']} contaminant + {study['paper_only_runs']} paper-only runs per segmenter on "
-                  "the same scenes; rates with Wilson 95% intervals and counts; paper values in the last columns.",
-                  "", "| segmenter | trial name | A_C | A_G | FPR | paper A_C / A_G / FPR |",
-                  "|---|---|---|---|---|---|"]
-        for role, info in (selection or {}).get("roles", {}).items():
-            s = segs.get(info["trial_name"])
-            if s is None:
-                continue
-            p = PAPER_TABLE_I.get(role)
-            paper = "—" if p is None else f"{p['a_c']:.2f} / {p['a_g']:.2f} / {p['fpr']:.2f}"
-            lines.append(f"| {ROLE_LABELS[role]} | {info['trial_name']} | {fmt_rate(s['a_c'])} | "
-                         f"{fmt_rate(s['a_g'])} | {fmt_rate(s['fpr'])} | {paper} |")
+                  "the same scenes, for each seed's segmenter of a role. Rates pooled over a role's seeds, with "
+                  "Wilson 95% intervals and counts; paper values in the last column. Every segmenter's own rates and "
+                  "the McNemar tests of every pair are in the trials' summary.md.", ""]
+        names = {role: ", ".join(r["trial_names"]) for role, r in robot["default"]["roles"].items()}
+        lines += table_i(robot["default"]["roles"], robot["default"]["comparisons"], names)
         if bars:
             lines += ["", f"![trial rates]({bars})"]
-        lines += ["", "Paired comparisons (same scenes; exact McNemar test on the discordant runs):", "",
-                  "| A vs B | metric | pairs | only A | only B | A − B | p |", "|---|---|---|---|---|---|---|"]
-        for comp in trials["comparisons"]:
-            for metric, label in METRIC_LABELS.items():
-                c = comp[metric]
-                diff = "n/a" if c["difference"] is None else f"{100 * c['difference']:+.1f} pp"
-                p = "n/a" if c["p_value"] is None else f"{c['p_value']:.3g}"
-                lines.append(f"| {comp['a']} vs {comp['b']} | {label} | {c['n_pairs']} | {c['only_a']} | "
-                             f"{c['only_b']} | {diff} | {p} |")
     else:
         lines.append("Not run yet.")
     lines += list(tuned_lines)
@@ -633,20 +757,24 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     seg = segmentation_section(work, study, figures)
     selection = read_json(work / "selection.json")
     trials = read_json(work / "trials" / "summary.json")
-    bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
-    found = findings(study, data, gans, seg, trials, selection)
     tuned = read_json(work / "trials_tuned" / "summary.json")
+    robot = {}
+    for key, summary, suffix in (("default", trials, ""), ("tuned", tuned, "_tuned")):
+        roles = role_trials(summary, selection, suffix)
+        robot[key] = {"roles": roles, "comparisons": role_comparisons(summary, roles)}
+    bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
+    found = findings(study, data, gans, seg, robot, selection)
     tunes = {p.parent.name: read_json(p) for p in sorted((work / "tune").glob("*/tune_summary.json"))}
     result = {"study": study, "timings_seconds": times, "elapsed_seconds": elapsed_seconds(work), "data": data,
-              "gans": gans, "segmentation": seg,
-              "selection": selection, "trials": trials, "trials_tuned": tuned, "tuning": tunes, "paper": {
+              "gans": gans, "segmentation": seg, "selection": selection, "robot": robot,
+              "trials": trials, "trials_tuned": tuned, "tuning": tunes, "paper": {
                   "miou_gain_vs_real_points": PAPER_MIOU_GAIN_VS_REAL,
                   "miou_gain_vs_semanticgan_points": PAPER_MIOU_GAIN_VS_SEMANTICGAN, "table_i": PAPER_TABLE_I},
               "findings": found}
     write_json(docs / "results.json", result)
     write_text(docs / "RESULTS.md",
-               markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, trials, bars, found,
-                        tuned_section(study, tuned, tunes)))
+               markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, robot, bars, found,
+                        tuned_section(study, robot["tuned"], tunes)))
     print(f"wrote {docs / 'RESULTS.md'}, {docs / 'results.json'} and {figures}/", file=sys.stderr)
     return result
 

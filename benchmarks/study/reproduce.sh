@@ -261,28 +261,32 @@ done
 
 # --- 6. selection by validation mIoU; 7. robot trials ------------------------------------------------
 $PY benchmarks/study/collect_results.py select --work "$WORK"
+# Every role's segmenters, one per seed ("ROLE NAME=CHECKPOINT"; the oracle once), on the same scenes.
 mapfile -t segmenters < <($PY -c "
 import json
-for role in json.load(open('$WORK/selection.json'))['roles'].values():
-    print(f\"{role['trial_name']}={role['checkpoint']}\")")
-trial_args=(); for s in "${segmenters[@]}"; do trial_args+=(--segmenter "$s"); done
+for role, info in json.load(open('$WORK/selection.json'))['roles'].items():
+    for run in info['seeds']:
+        print(f\"{role} {run['trial_name']}={run['checkpoint']}\")")
+trial_args=(); for s in "${segmenters[@]}"; do trial_args+=(--segmenter "${s#* }"); done
 stage trials $WG sim trials "${trial_args[@]}" --runs "$RUNS" --paper-only-runs "$PAPER_ONLY_RUNS" \
     --workers "$WORKERS" --seed "$SEED" --time-budget "$TRIAL_BUDGET" --out "$WORK/trials"
 
 # --- 7b. tuned operating points (FPR <= FPR_LIMIT on the validation protocol seed), then their trials --
-tuned_args=()
+# One operating point per role, tuned with its first seed's segmenter and used by every seed's.
+tuned_args=(); declare -A tuned_role=()
 if [ "$TUNE_TRIALS" -gt 0 ]; then
   for s in "${segmenters[@]}"; do
-    name=${s%%=*}; ckpt=${s#*=}
-    [ "$ckpt" = oracle ] && continue
-    stage "tune_$name" $WG sim tune --segmenter "$ckpt" --trials "$TUNE_TRIALS" --max-fpr "$FPR_LIMIT" \
-        --runs-per-trial "$TUNE_RUNS" --paper-only-runs "$TUNE_PAPER_ONLY" --seed "$TUNE_SEED" \
-        --workers "$WORKERS" --time-budget "$TRIAL_BUDGET" --out "$WORK/tune/$name" || true
-    if [ -f "$WORK/tune/$name/best_params.yaml" ]; then
-      tuned_args+=(--segmenter "${name}_tuned=$ckpt" --segmenter-params "${name}_tuned=$WORK/tune/$name/best_params.yaml")
-    else
-      echo "no operating point of $name met FPR <= $FPR_LIMIT on the validation scenes (see $WORK/tune/$name)" >&2
+    role=${s%% *}; spec=${s#* }; name=${spec%%=*}; ckpt=${spec#*=}
+    [ "$role" = oracle ] && continue
+    params=$WORK/tune/$role/best_params.yaml
+    if [ -z "${tuned_role[$role]+set}" ]; then
+      tuned_role[$role]=1
+      stage "tune_$role" $WG sim tune --segmenter "$ckpt" --trials "$TUNE_TRIALS" --max-fpr "$FPR_LIMIT" \
+          --runs-per-trial "$TUNE_RUNS" --paper-only-runs "$TUNE_PAPER_ONLY" --seed "$TUNE_SEED" \
+          --workers "$WORKERS" --time-budget "$TRIAL_BUDGET" --out "$WORK/tune/$role" || true
+      [ -f "$params" ] || echo "no operating point of $role met FPR <= $FPR_LIMIT on the validation scenes (see $WORK/tune/$role)" >&2
     fi
+    if [ -f "$params" ]; then tuned_args+=(--segmenter "${name}_tuned=$ckpt" --segmenter-params "${name}_tuned=$params"); fi
   done
 fi
 if [ ${#tuned_args[@]} -gt 0 ]; then
