@@ -176,3 +176,38 @@ def test_set_focus_balance_centres_a_class_of_few_frames_as_often_as_a_common_on
     assert abs(shares["frame"] - 0.25) < 0.06 and abs(shares["set"] - 0.5) < 0.08
     with pytest.raises(ValueError, match="focus_balance"):
         SegmentationDataset(tmp_path, "train", 64, crop=16, focus_balance="class")
+
+
+def test_paste_puts_an_instance_of_another_frame_into_the_patch_and_leaves_the_frames_alone(tmp_path):
+    """Metal (a 10x10 square, 100 px) lies only in frame 3, a 4 px sliver of rigid plastic in frame 0: every
+    pasted patch gains metal pixels with frame 3's colour, the sliver is never an instance, the cached frames
+    stay as read, and the draws repeat under the same seed."""
+    import torch
+
+    from wastegan.data.layout import write_frame
+    from wastegan.data.loader import MIN_PASTE_AREA, SegmentationDataset
+
+    for i in range(4):
+        image = np.full((64, 64, 3), 90, np.uint8)
+        mask = np.zeros((64, 64), np.uint8)
+        if i == 3:
+            image[40:50, 40:50], mask[40:50, 40:50] = (10, 200, 250), 3
+        if i == 0:
+            mask[0:2, 0:2] = 1
+        write_frame(tmp_path, "train", f"f{i}", image, mask)
+    data = SegmentationDataset(tmp_path, "train", 64, crop=32, paste_prob=1.0)
+    instances = data.instances()
+    assert list(instances) == [3] and len(instances[3]) == 1 and instances[3][0][:3] == (3, 40, 40)
+    assert 4 < MIN_PASTE_AREA <= 100
+    torch.manual_seed(0)
+    draws = [data[i % 3] for i in range(40)]  # frames 0-2 hold no metal of their own
+    metal = [int((d["mask"] == 3).sum()) for d in draws]
+    assert all(m > 0 for m in metal) and max(metal) == 100  # whole when it lands inside, cut at the border
+    for d in draws:
+        pasted = d["mask"] == 3
+        assert torch.allclose(d["image"][:, pasted], torch.tensor([10, 200, 250.0])[:, None] / 255)
+    assert all(int((data.load_resized(i)[1] == 3).sum()) == 0 for i in range(3))  # the cache is untouched
+    torch.manual_seed(0)
+    assert [int((data[i % 3]["mask"] == 3).sum()) for i in range(40)] == metal
+    with pytest.raises(ValueError, match="paste_prob"):
+        SegmentationDataset(tmp_path, "train", 64, crop=16, paste_prob=1.5)

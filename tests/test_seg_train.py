@@ -138,6 +138,15 @@ def test_existing_run_folder_is_refused_and_left_intact(trained, toy, tmp_path):
     # A finished run resumes to its summary without training again.
     summary = train_segmenter(load_preset("tiny", epochs=6), toy, out, resume=True, progress=False)
     assert (out / "best.pt").read_bytes() == before and summary["epochs"] == 6
+    # A run recorded before an option existed (no paste_prob) resumes at that option's default only.
+    import json
+
+    run_json = json.loads((out / "run.json").read_text())
+    del run_json["config"]["paste_prob"]
+    (out / "run.json").write_text(json.dumps(run_json))
+    assert train_segmenter(load_preset("tiny", epochs=6), toy, out, resume=True, progress=False)["epochs"] == 6
+    with pytest.raises(RunFolderError, match="different settings.*paste_prob"):
+        train_segmenter(load_preset("tiny", epochs=6, paste_prob=0.5), toy, out, resume=True, progress=False)
 
 
 def test_class_count_mismatch_between_checkpoint_and_data(trained, tmp_path):

@@ -21,6 +21,12 @@ Modes:
   ``focus_balance="set"`` draws that class uniformly among the classes present anywhere in the set and the
   patch from a random frame holding it, so a class found in a quarter of the frames is centred as often as
   one found in all of them (``"frame"``: the indexed frame's own classes);
+  with ``paste_prob > 0`` a contaminant instance of another frame of the set is pasted, with that
+  probability, into the patch (copy-paste augmentation, Ghiasi et al. 2021): an instance is a connected
+  component of one contaminant class in a resized mask (at least ``MIN_PASTE_AREA`` pixels), its class
+  drawn uniformly over the classes that have instances, turned by a random multiple of 90° and mirrored
+  at random, placed with its centre anywhere in the patch; its pixels overwrite the patch's image and
+  mask. A rare class then appears on every kind of background, not only where it happened to lie;
 - ``mode="center_crop"``: the central crop² patch (deterministic evaluation of square models),
 - ``mode="full"``: the whole resized frame (segmenter evaluation and inference).
 
@@ -41,6 +47,7 @@ from wastegan.data.layout import DatasetError, list_frames, read_image, read_mas
 
 MODES = ("random_crop", "center_crop", "full")
 FOCUS_BALANCES = ("frame", "set")
+MIN_PASTE_AREA = 30  # pixels at the set's scale: smaller components are slivers of occluded objects
 
 
 def resize_short_side(image: np.ndarray, size: int, nearest: bool = False) -> np.ndarray:
@@ -90,7 +97,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __init__(self, root: str | os.PathLike, split: str, scale: int, mode: str = "random_crop",
                  names: list[str] | None = None, cache: bool = True, crop: int | None = None,
                  scale_jitter: tuple[float, float] | None = None, focus_prob: float = 0.0,
-                 focus_classes: tuple[int, ...] = (1, 2, 3, 4), focus_balance: str = "frame"):
+                 focus_classes: tuple[int, ...] = (1, 2, 3, 4), focus_balance: str = "frame",
+                 paste_prob: float = 0.0):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if scale < 8:
@@ -104,6 +112,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
             raise ValueError(f"focus_prob must be in [0, 1], got {focus_prob}")
         if focus_balance not in FOCUS_BALANCES:
             raise ValueError(f"focus_balance must be one of {', '.join(FOCUS_BALANCES)}, got {focus_balance!r}")
+        if not 0.0 <= paste_prob <= 1.0:
+            raise ValueError(f"paste_prob must be in [0, 1], got {paste_prob}")
         self.root = Path(root)
         self.split = split
         self.scale = scale
@@ -113,7 +123,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.focus_prob = focus_prob
         self.focus_classes = tuple(focus_classes)
         self.focus_balance = focus_balance
+        self.paste_prob = paste_prob
         self._frames_by_class: dict[int, list[int]] | None = None
+        self._instances: dict[int, list[tuple[int, int, int, np.ndarray]]] | None = None
         self.patch_set = patch_set_scale(read_meta(self.root))
         if self.patch_set is not None and self.patch_set[0] != scale:
             raise DatasetError(f"{self.root / 'meta.json'}: a patch set at scale {self.patch_set[0]} cannot be "
@@ -167,6 +179,47 @@ class SegmentationDataset(torch.utils.data.Dataset):
             self._frames_by_class = found
         return self._frames_by_class
 
+    def instances(self) -> dict[int, list[tuple[int, int, int, np.ndarray]]]:
+        """Contaminant class -> its instances in the set, each (frame index, top, left, boolean mask of the
+        component inside its bounding box), from the resized masks (scanned once)."""
+        if self._instances is None:
+            found: dict[int, list[tuple[int, int, int, np.ndarray]]] = {}
+            for i in range(len(self)):
+                mask = self.load_resized(i)[1]
+                for c in self.focus_classes:
+                    n, labels, stats, _ = cv2.connectedComponentsWithStats((mask == c).astype(np.uint8), connectivity=8)
+                    for k in range(1, n):
+                        left, top, w, h, area = (int(v) for v in stats[k])
+                        if area >= MIN_PASTE_AREA:
+                            found.setdefault(c, []).append(
+                                (i, top, left, labels[top:top + h, left:left + w] == k))
+            self._instances = found
+        return self._instances
+
+    def _paste_instance(self, image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The patch with one instance of another frame pasted in (copies; the cached frame is untouched)."""
+        by_class = self.instances()
+        if not by_class:
+            return image, mask
+        classes = sorted(by_class)
+        c = classes[int(torch.randint(0, len(classes), ()).item())]
+        index, top, left, shape = by_class[c][int(torch.randint(0, len(by_class[c]), ()).item())]
+        source = self.load_resized(index)[0][top:top + shape.shape[0], left:left + shape.shape[1]]
+        turns, mirror = int(torch.randint(0, 4, ()).item()), bool(torch.rand(()).item() < 0.5)
+        source, shape = np.rot90(source, turns), np.rot90(shape, turns)
+        if mirror:
+            source, shape = source[:, ::-1], shape[:, ::-1]
+        h, w = mask.shape
+        ih, iw = shape.shape
+        cy, cx = int(torch.randint(0, h, ()).item()), int(torch.randint(0, w, ()).item())
+        y0, x0 = cy - ih // 2, cx - iw // 2  # the instance's top-left in patch coordinates (may lie outside)
+        py0, px0, py1, px1 = max(0, y0), max(0, x0), min(h, y0 + ih), min(w, x0 + iw)
+        region = shape[py0 - y0:py1 - y0, px0 - x0:px1 - x0]
+        image, mask = image.copy(), mask.copy()
+        image[py0:py1, px0:px1][region] = source[py0 - y0:py1 - y0, px0 - x0:px1 - x0][region]
+        mask[py0:py1, px0:px1][region] = c
+        return image, mask
+
     def _focus_centre(self, index: int, mask: np.ndarray) -> tuple[int, tuple[int, int] | None]:
         """(frame index, patch centre) of a focused patch; the frame changes only with ``focus_balance="set"``."""
         if self.focus_balance == "set":
@@ -202,6 +255,8 @@ class SegmentationDataset(torch.utils.data.Dataset):
         size = min(h, w, size)
         top, left = random_patch_box(h, w, size, center=center)
         image, mask = image[top:top + size, left:left + size], mask[top:top + size, left:left + size]
+        if self.paste_prob > 0 and float(torch.rand(()).item()) < self.paste_prob:
+            image, mask = self._paste_instance(image, mask)  # at the frame's scale, before the zoom
         if size != self.crop:
             image = cv2.resize(image, (self.crop, self.crop), interpolation=cv2.INTER_LINEAR)
             mask = cv2.resize(mask, (self.crop, self.crop), interpolation=cv2.INTER_NEAREST)

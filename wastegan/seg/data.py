@@ -204,12 +204,13 @@ def build_training_data(real_root: str | os.PathLike, scale: int, synthetic_root
                         ratio: float = 0.0, seed: int = 0, weighting: str = "inverse_log", crop: int | None = None,
                         crops_per_frame: int = 1, scale_jitter: tuple[float, float] | None = None,
                         focus_prob: float = 0.0, weight_power: float = 1.0,
-                        focus_balance: str = "frame") -> TrainingData:
+                        focus_balance: str = "frame", paste_prob: float = 0.0) -> TrainingData:
     """Real train split + the seeded synthetic sample, as random crop² patches at ``scale``, every frame and
-    every synthetic pair ``crops_per_frame`` times an epoch (see the module docstring)."""
+    every synthetic pair ``crops_per_frame`` times an epoch (see the module docstring). ``paste_prob``
+    pastes instances of the real frames into real patches only: the synthetic pairs are added as drawn."""
     crop = scale if crop is None else crop
     patch_options = dict(crop=crop, scale_jitter=scale_jitter, focus_prob=focus_prob, focus_balance=focus_balance)
-    real = SegmentationDataset(real_root, "train", scale, mode="random_crop", **patch_options)
+    real = SegmentationDataset(real_root, "train", scale, mode="random_crop", paste_prob=paste_prob, **patch_options)
     check_classes(real_root, CLASS_NAMES, "the segmenter")
     freqs = class_frequencies(real_root, ("train",))["frequencies"]
     weights = class_weights([freqs[c] for c in CLASS_NAMES[:NUM_CLASSES]], weighting, weight_power)

@@ -92,6 +92,7 @@ class TrainConfig:
     scale_jitter: tuple[float, float] | None = (0.8, 1.25)  # zoom range of training patches (None = off)
     focus_prob: float = 0.5          # probability that a patch is centred on a contaminant pixel
     focus_balance: str = "frame"     # "set": that pixel's class drawn uniformly over the classes of the whole set
+    paste_prob: float = 0.0          # probability that a real patch gets a contaminant instance of another frame
     epochs: int = 20
     batch_size: int = 16
     lr: float = 2.5e-3
@@ -121,6 +122,8 @@ class TrainConfig:
             raise ValueError(f"focus_prob must be in [0, 1], got {self.focus_prob}")
         if self.focus_balance not in FOCUS_BALANCES:
             raise ValueError(f"focus_balance must be one of {', '.join(FOCUS_BALANCES)}, got {self.focus_balance!r}")
+        if not 0.0 <= self.paste_prob <= 1.0:
+            raise ValueError(f"paste_prob must be in [0, 1], got {self.paste_prob}")
         if not (self.lr > 0 and self.weight_decay >= 0 and 0 < self.pct_start < 1):
             raise ValueError(f"need lr > 0, weight_decay >= 0, 0 < pct_start < 1; got {self.lr}, "
                              f"{self.weight_decay}, {self.pct_start}")
@@ -245,6 +248,11 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
             raise RunFolderError(f"{out}: already holds a training run; pass --resume to continue it or choose "
                                  f"another --out")
         saved = json.loads(run_json.read_text())
+        # A run recorded before an option existed ran without it, and options are added with the default that
+        # keeps the former behaviour, so a key missing from the record matches that default.
+        defaults = to_dict(TrainConfig())
+        saved["config"] = {**{k: v for k, v in record["config"].items() if k not in saved.get("config", {})
+                              and v == defaults.get(k, object())}, **saved.get("config", {})}
         diffs = sorted(k for k in set(saved) | set(record) if saved.get(k) != record.get(k))
         if diffs:
             detail = "; ".join(f"{k}: {saved.get(k)!r} -> {record.get(k)!r}" for k in diffs)
@@ -301,7 +309,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
     data = build_training_data(real, cfg.scale, synthetic, ratio, cfg.seed, cfg.class_weighting, crop=cfg.crop,
                                crops_per_frame=cfg.crops_per_frame, scale_jitter=cfg.scale_jitter,
                                focus_prob=cfg.focus_prob, weight_power=cfg.class_weight_power,
-                               focus_balance=cfg.focus_balance)
+                               focus_balance=cfg.focus_balance, paste_prob=cfg.paste_prob)
     val_set = None
     if (real / "val").is_dir() and main:
         from wastegan.data.loader import SegmentationDataset
