@@ -76,6 +76,14 @@ def test_cli_sweep_writes_results_and_resumes(data, tmp_path, monkeypatch):
     result = CliRunner().invoke(app, args(epochs="2"))
     assert result.exit_code == 2 and "sweep there used config" in result.output
 
+    # A sweep recorded before an option existed goes on at that option's default (and only there).
+    record = json.loads((out / "sweep.json").read_text())
+    del record["config"]["paste_prob"]
+    (out / "sweep.json").write_text(json.dumps(record))
+    trained.clear()
+    result = CliRunner().invoke(app, args(ratios="0,1,2"))
+    assert result.exit_code == 0 and trained == [], result.output
+
 
 def test_sweep_bad_inputs_fail_before_training(data, tmp_path):
     real, syn = data

@@ -42,7 +42,7 @@ from wastegan.data.layout import list_frames
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
 from wastegan.seg.data import check_synthetic_compatible
 from wastegan.seg.models import canonical_arch, canonical_encoder, model_slug
-from wastegan.seg.train import RunFolderError, TrainConfig, train_segmenter
+from wastegan.seg.train import RunFolderError, TrainConfig, recorded_config, train_segmenter
 
 REAL_ONLY = "real"
 EXECUTORS = ("local", "ray")
@@ -113,6 +113,7 @@ def _check_sweep_record(out: Path, record: dict[str, Any]) -> None:
             raise RunFolderError(f"{out}: exists, is not empty and holds no sweep.json; refusing to write into it")
         return
     saved = json.loads(path.read_text())
+    saved["config"] = recorded_config(saved.get("config", {}), record["config"])
     for key in ("config", "real", "tests", "finetune"):
         if saved.get(key) != record.get(key):
             raise RunFolderError(f"{path}: the sweep there used {key}={saved.get(key)!r}, this run has "

@@ -240,6 +240,15 @@ def validate(model: torch.nn.Module, dataset, stride: int, mean=IMAGENET_MEAN, s
     return cm.summary()
 
 
+def recorded_config(saved: dict[str, Any], current: dict[str, Any]) -> dict[str, Any]:
+    """A recorded TrainConfig dict, completed for comparison with ``current``: a run recorded before an option
+    existed ran without it, and options are added with the default that keeps the former behaviour, so a key
+    missing from the record stands for that default (and matches ``current`` only where it is the default)."""
+    defaults = to_dict(TrainConfig())
+    missing = {k: defaults[k] for k in current if k not in saved and k in defaults}
+    return {**missing, **saved}
+
+
 def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool:
     """Check ``out`` against ``record``; returns True when a training state exists to resume from."""
     state, run_json = out / "last.pt", out / "run.json"
@@ -248,11 +257,7 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
             raise RunFolderError(f"{out}: already holds a training run; pass --resume to continue it or choose "
                                  f"another --out")
         saved = json.loads(run_json.read_text())
-        # A run recorded before an option existed ran without it, and options are added with the default that
-        # keeps the former behaviour, so a key missing from the record matches that default.
-        defaults = to_dict(TrainConfig())
-        saved["config"] = {**{k: v for k, v in record["config"].items() if k not in saved.get("config", {})
-                              and v == defaults.get(k, object())}, **saved.get("config", {})}
+        saved["config"] = recorded_config(saved.get("config", {}), record["config"])
         diffs = sorted(k for k in set(saved) | set(record) if saved.get(k) != record.get(k))
         if diffs:
             detail = "; ".join(f"{k}: {saved.get(k)!r} -> {record.get(k)!r}" for k in diffs)

@@ -14,7 +14,10 @@
 # On the sorting-line world (seeds 0-2, val / plant test / lab test, mean): this recipe 0.417 / 0.416 / 0.281;
 # with a Dice term (region_loss: dice, weight 1) 0.403 / 0.409 / 0.273; with a Lovasz-softmax term
 # (region_loss: lovasz) 0.426 / 0.425 / 0.269, within one seed-std of this recipe on val and test and below it
-# on lab, with metal 0.042 against 0.038. Neither is the default.
+# on lab, with metal 0.042 against 0.038. Neither is the default. Copy-paste of contaminant instances
+# (paste_prob 0.5, seed 0): val 0.413 / plant test 0.407 / lab 0.281, metal 0.044 (this recipe: 0.407 /
+# 0.415 / 0.278, metal 0.048); not the default. Metal's errors are mostly paper: 74 % of its predicted
+# pixels are background (the printed paper), and 66 % of its true pixels are called background.
 arch: DeepLabV3Plus
 encoder: tu-mobilenetv3_large_100
 scale: 160
