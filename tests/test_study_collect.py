@@ -134,8 +134,9 @@ def test_robot_rates_pool_a_roles_seeds_and_pair_differences_by_seed(collect):
     assert "A_C (higher is better; best first; pooled over 3 segmenter seed(s)): wastegan 0.45, no_aug 0.25" in text
     assert "has the paper's ranking" in text
     assert "wastegan vs no_aug: A_C +20 pp (per seed +20, +15, +25" in text
-    table = "\n".join(collect.table_i(roles, collect.role_comparisons(summary, roles), {}))
-    assert "| wasteGAN (best ratio) |  | 0, 1, 2 | 0.45" in table and "0.45 ± 0.05 / 0.35 ± 0.05 / 0.50 ± 0.10" in table
+    table = "\n".join(collect.table_i(roles, collect.role_comparisons(summary, roles)))
+    assert "| wasteGAN (best ratio) | wastegan_r1_s0, wastegan_r1_s1, wastegan_r1_s2 | 0, 1, 2 | 0.45" in table
+    assert "0.45 ± 0.05 / 0.35 ± 0.05 / 0.50 ± 0.10" in table
     assert "| wastegan − no_aug | A_C | +20.0, +15.0, +25.0 | +20.0 |" in table
 
 
@@ -162,5 +163,5 @@ def test_tuned_operating_points_table(collect):
     assert "FPR <= 0.1 on the scenes of protocol seed 1000" in text
     assert "- no_aug: threshold_complement 0.05, min_area_px 40" in text
     assert "- wastegan: none met the FPR limit (lowest FPR 0.3)" in text
-    assert "| no augmentation |  | 0, 1, 2 | 0.45 [" in text
+    assert "| no augmentation | no_aug_s0_tuned, no_aug_s1_tuned, no_aug_s2_tuned | 0, 1, 2 | 0.45 [" in text
     assert collect.tuned_section({}, {"roles": {}, "comparisons": []}, {}) == []

@@ -596,16 +596,16 @@ def fmt_spread(mean: float | None, std: float | None) -> str:
     return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
 
 
-def table_i(roles: dict[str, Any], comparisons: list[dict[str, Any]], first_column: dict[str, str]) -> list[str]:
+def table_i(roles: dict[str, Any], comparisons: list[dict[str, Any]]) -> list[str]:
     """Table I (pooled rates, per-seed spread, the paper) and the seed-paired differences between roles."""
-    lines = ["| segmenter | | seeds | A_C | A_G | FPR | mean ± std over seeds (A_C / A_G / FPR) | "
+    lines = ["| segmenter | trial names | seeds | A_C | A_G | FPR | mean ± std over seeds (A_C / A_G / FPR) | "
              "paper A_C / A_G / FPR |", "|---|---|---|---|---|---|---|---|"]
     for role, r in roles.items():
         p = PAPER_TABLE_I.get(role)
         paper = "—" if p is None else f"{p['a_c']:.2f} / {p['a_g']:.2f} / {p['fpr']:.2f}"
         seeds = ", ".join("—" if x is None else str(x) for x in r["seeds"])
         spread = " / ".join(fmt_spread(r["mean"][m], r["std"][m]) for m in ("a_c", "a_g", "fpr"))
-        lines.append(f"| {ROLE_LABELS[role]} | {first_column.get(role, '')} | {seeds} | "
+        lines.append(f"| {ROLE_LABELS[role]} | {', '.join(r['trial_names'])} | {seeds} | "
                      + " | ".join(fmt_rate(r["pooled"][m]) for m in ("a_c", "a_g", "fpr")) + f" | {spread} | {paper} |")
     if comparisons:
         lines += ["", "Differences between roles, paired by seed (each seed's segmenters ran the same scenes): "
@@ -644,7 +644,7 @@ def tuned_section(study: dict, robot_tuned: dict[str, Any], tunes: dict[str, dic
     lines += ["Operating points (validation):", ""] + [f"- {name}: {point}" for name, point in points.items()] + [""]
     if not robot_tuned["roles"]:
         return lines + ["Trials at the tuned points: not run yet."]
-    return lines + table_i(robot_tuned["roles"], robot_tuned["comparisons"], {})
+    return lines + table_i(robot_tuned["roles"], robot_tuned["comparisons"])
 
 
 def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, found, tuned_lines=()) -> str:
@@ -727,8 +727,7 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
                   "the same scenes, for each seed's segmenter of a role. Rates pooled over a role's seeds, with "
                   "Wilson 95% intervals and counts; paper values in the last column. Every segmenter's own rates and "
                   "the McNemar tests of every pair are in the trials' summary.md.", ""]
-        names = {role: ", ".join(r["trial_names"]) for role, r in robot["default"]["roles"].items()}
-        lines += table_i(robot["default"]["roles"], robot["default"]["comparisons"], names)
+        lines += table_i(robot["default"]["roles"], robot["default"]["comparisons"])
         if bars:
             lines += ["", f"![trial rates]({bars})"]
     else:
