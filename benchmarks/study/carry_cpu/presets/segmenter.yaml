@@ -8,6 +8,7 @@ scale_jitter:
 - 1.25
 focus_prob: 0.5
 focus_balance: set
+paste_prob: 0.0
 epochs: 20
 batch_size: 16
 lr: 0.0025
