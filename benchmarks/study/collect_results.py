@@ -347,16 +347,16 @@ def role_difference(summary: dict, roles: dict[str, Any], a: str, b: str, metric
     ra, rb = roles.get(a), roles.get(b)
     if not ra or not rb:
         return None
-    pairs = []  # (seed, trial name of a, trial name of b)
+    partners = dict(zip(rb["seeds"], rb["trial_names"]))
+    pairs = []  # (trial name of a, trial name of b): the same seed, or every run of a role that ran once
     for seed, name in zip(ra["seeds"], ra["trial_names"]):
-        if len(rb["seeds"]) == 1 or seed is None:
-            for other in (rb["trial_names"] if seed is None else rb["trial_names"][:1]):
-                pairs.append((seed, name, other))
-        elif seed in rb["seeds"]:
-            pairs.append((seed, name, rb["trial_names"][rb["seeds"].index(seed)]))
+        if seed is None or len(partners) == 1:
+            pairs += [(name, other) for other in partners.values()]
+        elif seed in partners:
+            pairs.append((name, partners[seed]))
     segs = summary["segmenters"]
     diffs, p_values = [], []
-    for _seed, name_a, name_b in pairs:
+    for name_a, name_b in pairs:
         va, vb = segs[name_a][metric]["value"], segs[name_b][metric]["value"]
         if va is None or vb is None:
             continue

@@ -75,6 +75,13 @@ def patch_set_scale(meta: dict[str, Any]) -> tuple[int, int] | None:
     return None
 
 
+def draw_by_class(by_class: dict[int, list]) -> tuple[int, Any]:
+    """(class, item): a class drawn uniformly over the keys, then one of its items (torch's global generator)."""
+    classes = sorted(by_class)
+    c = classes[int(torch.randint(0, len(classes), ()).item())]
+    return c, by_class[c][int(torch.randint(0, len(by_class[c]), ()).item())]
+
+
 def random_patch_box(h: int, w: int, size: int, rng: torch.Generator | None = None,
                      center: tuple[int, int] | None = None) -> tuple[int, int]:
     """(top, left) of a size² box inside an h x w frame: uniform, or as close to ``center`` as fits."""
@@ -201,9 +208,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
         by_class = self.instances()
         if not by_class:
             return image, mask
-        classes = sorted(by_class)
-        c = classes[int(torch.randint(0, len(classes), ()).item())]
-        index, top, left, shape = by_class[c][int(torch.randint(0, len(by_class[c]), ()).item())]
+        c, (index, top, left, shape) = draw_by_class(by_class)
         source = self.load_resized(index)[0][top:top + shape.shape[0], left:left + shape.shape[1]]
         turns, mirror = int(torch.randint(0, 4, ()).item()), bool(torch.rand(()).item() < 0.5)
         source, shape = np.rot90(source, turns), np.rot90(shape, turns)
@@ -226,9 +231,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
             by_class = self.frames_by_class()
             if not by_class:
                 return index, None
-            classes = sorted(by_class)
-            c = classes[int(torch.randint(0, len(classes), ()).item())]
-            index = by_class[c][int(torch.randint(0, len(by_class[c]), ()).item())]
+            c, index = draw_by_class(by_class)
             chosen = self._focus_pixels(index, self.load_resized(index)[1])[c]
         else:
             pixels = self._focus_pixels(index, mask)
