@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -15,7 +18,7 @@ import pytest
 from trials_standin import StandInRunner
 
 from drake_systems.trials.batch import run_batch
-from drake_systems.trials.executors import LocalExecutor, make_executor
+from drake_systems.trials.executors import DEFAULT_MAX_WORKER_RSS_MB, LocalExecutor, make_executor
 from drake_systems.trials.protocol import build_protocol
 from drake_systems.trials.results import ResultsLog, outcome, row_key
 
@@ -69,6 +72,36 @@ def test_results_are_independent_of_worker_count(tmp_path):
         scenes.setdefault(r["run_id"], []).append(r["scene"])
     assert all(s[0] == s[1] for s in scenes.values())
 
+
+def test_a_worker_past_its_memory_limit_is_replaced_and_results_stay_the_same(tmp_path, caplog):
+    """Like a worker that keeps every Drake diagram it built: each trial holds 50 MB until its process ends."""
+    hold = 50
+    protocol = build_protocol(6, 0)
+    runner = StandInRunner(0.6, hold_mb=hold)
+    with LocalExecutor(workers=1, max_worker_rss_mb=None) as unlimited:
+        reference = run_batch({"a": runner}, protocol, tmp_path / "unlimited", unlimited, progress=False)
+    assert len({r["worker"] for r in reference}) == 1  # one process ran them all, growing trial by trial
+    peaks = [r["worker_peak_rss_mb"] for r in reference]
+    assert peaks[-1] - peaks[0] > 4.5 * hold
+    # a limit between the 2nd and 3rd trial's peak of a fresh worker: each worker runs 3 trials
+    limit = round(peaks[0] + 1.5 * hold)
+    build_log = tmp_path / "builds.txt"
+    with caplog.at_level(logging.WARNING, logger="drake_systems.trials.executors"):
+        with LocalExecutor(workers=1, max_worker_rss_mb=limit) as limited:
+            rows = run_batch({"a": dataclasses.replace(runner, build_log=str(build_log))}, protocol,
+                             tmp_path / "limited", limited, progress=False)
+    assert [outcome(r) for r in rows] == [outcome(r) for r in reference]
+    assert [len(list(runs)) for _, runs in itertools.groupby(r["worker"] for r in rows)] == [3, 3]
+    assert len(set(build_log.read_text().split())) == 2  # one cell build per worker process
+    replaced = [rec.getMessage() for rec in caplog.records if "replacing it" in rec.getMessage()]
+    assert len(replaced) == 2 and all(f"max_worker_rss_mb={limit}" in m for m in replaced)
+    assert json.loads((tmp_path / "limited" / "batch.json").read_text())["executor"]["max_worker_rss_mb"] == limit
+    assert LocalExecutor().describe()["max_worker_rss_mb"] == DEFAULT_MAX_WORKER_RSS_MB
+    assert LocalExecutor(max_worker_rss_mb=0).max_worker_rss_mb is None  # 0 turns the guard off
+    with pytest.raises(ValueError, match="max_worker_rss_mb"):
+        LocalExecutor(max_worker_rss_mb=-1)
+    with pytest.raises(ValueError, match="--max-worker-rss-mb only applies to --executor local"):
+        make_executor("ray", max_worker_rss_mb=1024)
 
 def test_resume_after_truncated_results(tmp_path):
     protocol = build_protocol(4, 2)

@@ -30,6 +30,8 @@ def test_parse_segmenters(tmp_path):
         (["sim", "trials", "--segmenter", "a=nope.pt", "--out", "{out}"], "checkpoint not found: nope.pt"),
         (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--address", "x:1"], "--address"),
         (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--executor", "dask"], "--executor"),
+        (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--executor", "ray", "--max-worker-rss-mb",
+          "2048"], "--max-worker-rss-mb only applies to --executor local"),
         (["sim", "trials", "--segmenter", "oracle", "--out", "{out}", "--grasp-params", "no.yaml"], "no.yaml"),
         (["sim", "tune", "--segmenter", "nope.pt", "--trials", "2", "--out", "{out}"], "nope.pt"),
     ],
@@ -90,3 +92,20 @@ def test_segmenter_params_give_one_segmenter_its_own_operating_point(tmp_path, m
         parse_segmenter_params(["a=gone.yaml"], {"a"})
     with pytest.raises(ValueError, match="NAME=GRASP_PARAMS"):
         parse_segmenter_params(["a"], {"a"})
+
+
+@pytest.mark.parametrize("args, limit", [([], 4096), (["--max-worker-rss-mb", "2048"], 2048),
+                                         (["--max-worker-rss-mb", "0"], None)])
+def test_max_worker_rss_mb_reaches_the_local_executor(tmp_path, monkeypatch, args, limit):
+    import drake_systems.trials.batch as batch
+
+    seen = {}
+
+    def fake_run_batch(runners, protocol, out, executor, **kwargs):
+        seen.update(executor.describe())
+        raise batch.BatchFailed("stop here", [])
+
+    monkeypatch.setattr(batch, "run_batch", fake_run_batch)
+    result = cli.invoke(app, ["sim", "trials", "--segmenter", "oracle", "--out", str(tmp_path / "out"), *args])
+    assert result.exit_code == 1 and "stop here" in result.output, result.output
+    assert seen["max_worker_rss_mb"] == limit

@@ -1,7 +1,8 @@
 """A cheap deterministic trial runner for testing the batch machinery without Drake.
 
 Outcomes are a pure function of (scene seed, skill), so any executor must reproduce them exactly.
-Selected runs crash, hang (for the time budget) or kill their own worker process.
+Selected runs crash, hang (for the time budget) or kill their own worker process; ``hold_mb`` makes
+every trial keep memory its process never frees, like a Drake diagram a worker drops.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import numpy as np
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import write_png
 
+_HELD: list[np.ndarray] = []  # what hold_mb keeps alive for the life of the worker process
+
 
 @dataclass
 class StandInRunner:
@@ -24,6 +27,7 @@ class StandInRunner:
     hang_runs: tuple[str, ...] = ()
     die_runs: tuple[str, ...] = ()
     delay_s: float = 0.0
+    hold_mb: float = 0.0  # memory each trial keeps until its process ends
     build_log: str | None = None  # a file that gets one line per cell build (to count builds)
     grasp_params: dict = field(default_factory=dict)  # when given, outcomes depend on these instead
 
@@ -54,6 +58,8 @@ class StandInRunner:
         if run.run_id in self.die_runs:
             os._exit(3)
         time.sleep(self.delay_s)
+        if self.hold_mb:
+            _HELD.append(np.ones(int(self.hold_mb * 2**20), dtype=np.uint8))  # written, so resident
         rng = np.random.default_rng([run.scene_seed, 17])
         scene = {"objects": int(rng.integers(5, 15)), "pose": rng.uniform(-1, 1, size=3).round(6).tolist()}
         skill_draws = np.random.default_rng([run.scene_seed, int(self.skill * 1000)]).uniform(size=3)

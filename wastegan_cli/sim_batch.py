@@ -56,11 +56,13 @@ def parse_segmenter_params(items: list[str], names: set[str]) -> dict[str, Path]
     return found
 
 
-def _check_executor(executor: str, address: str | None) -> None:
+def _check_executor(executor: str, address: str | None, max_worker_rss_mb: int | None = None) -> None:
     if executor not in ("local", "ray"):
         raise ValueError(f"--executor must be 'local' or 'ray', got {executor!r}")
     if address is not None and executor != "ray":
         raise ValueError("--address only applies to --executor ray")
+    if max_worker_rss_mb is not None and executor != "local":
+        raise ValueError("--max-worker-rss-mb only applies to --executor local (Ray has its own memory monitor)")
 
 
 def _existing(path: Path | None, what: str) -> str | None:
@@ -87,6 +89,10 @@ def trials(
                                                     "operating point (sim tune's best_params.yaml); repeatable."),
     cell_config: Path | None = CELL_CONFIG,
     time_budget: float = TIME_BUDGET,
+    max_worker_rss_mb: int | None = typer.Option(
+        None, min=0, help="Local workers: a worker process whose peak resident memory has passed this many MB "
+                          "after a trial is replaced by a fresh one (each trial's Drake diagram stays in memory "
+                          "until its process ends); 0 = never (default 4096)."),
     incomplete: str = typer.Option("exclude", help="Errored/timed-out trials in the rates: 'exclude' or 'fail'."),
     thumbnails: bool = typer.Option(True, help="Write a per-trial thumbnail (camera, mask, grasp) for montages."),
     retry_errors: bool = typer.Option(True, help="On resume, run the trials recorded as errors again."),
@@ -106,7 +112,7 @@ def trials(
     from drake_systems.trials.results import BatchFailed
     from wastegan.grasp.params import GraspParams
 
-    _check_executor(executor, address)
+    _check_executor(executor, address, max_worker_rss_mb)
     check_out_dir(out)
     if incomplete not in ("exclude", "fail"):
         raise ValueError(f"--incomplete must be 'exclude' or 'fail', got {incomplete!r}")
@@ -122,8 +128,10 @@ def trials(
         for name, target in specs.items()
     }
     protocol = build_protocol(runs, paper_only_runs, seed)
+    memory_limit = {} if max_worker_rss_mb is None else {"max_worker_rss_mb": max_worker_rss_mb}  # else the default
     try:
-        with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address) as ex:
+        with make_executor(executor, workers=workers, time_budget_s=time_budget, address=address,
+                           **memory_limit) as ex:
             rows = run_batch(runners, protocol, out, ex, seed=seed, thumbnails=thumbnails, retry_errors=retry_errors,
                              retry_timeouts=retry_timeouts)
     except BatchFailed as err:

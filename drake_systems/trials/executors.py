@@ -7,6 +7,12 @@ worker, so a worker's cells are reused across its trials. A trial has ``time_bud
 worker takes the slot. A worker that dies (segfault, out of memory) records an "error" row. Results
 come back as they finish (``map`` is a generator); their content does not depend on the executor.
 
+A local worker whose peak resident memory has passed ``max_worker_rss_mb`` after a trial is retired
+and replaced by a fresh process: every trial builds a new Drake diagram, and a diagram the worker
+drops is never freed (the MultibodyPlant holds pybind keep-alive references Python's GC cannot see),
+so a worker grows by some 40 MB (oracle) to 100 MB (learned segmenter) per trial. Unchecked, W
+workers exhaust the machine in a long batch, and its stalled trials would be recorded as timeouts.
+
 Local workers are ``multiprocessing`` processes from a "spawn" (default) or "forkserver" context:
 never "fork", because pydrake and PyTorch keep threads that a forked child would inherit broken.
 Ray is an optional import, only touched by ``RayExecutor``.
@@ -14,6 +20,7 @@ Ray is an optional import, only touched by ``RayExecutor``.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -27,7 +34,13 @@ from typing import Any
 from drake_systems.trials.results import STATUS_ERROR, STATUS_TIMEOUT, make_row
 from drake_systems.trials.runner import DEFAULT_CACHE_SIZE, CellCache, TrialTask, execute_pickled
 
+log = logging.getLogger(__name__)
+
 DEFAULT_BUILD_BUDGET_S = 600.0
+# A local worker past this peak resident memory is replaced after its trial. 4 GB is some 40-100
+# trials of growth: the cost of a replacement (one process start, one cell build) stays small, and
+# two workers stay well inside a 24 GB machine.
+DEFAULT_MAX_WORKER_RSS_MB = 4096
 # One compute thread per worker: W workers on W cores must not oversubscribe them, and equal
 # thread counts keep float results identical between executors.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -36,6 +49,11 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
 def _check_budget(name: str, value: float | None) -> None:
     if value is not None and not value > 0:
         raise ValueError(f"{name} must be > 0 seconds (or None for no limit), got {value!r}")
+
+
+def _check_memory_limit(value: float | None) -> None:
+    if value is not None and not value >= 0:
+        raise ValueError(f"max_worker_rss_mb must be >= 0 MB (0 or None for no limit), got {value!r}")
 
 
 def _deadline(task_key: str, cached_keys: list[str], time_budget_s: float | None, build_budget_s: float) -> float:
@@ -169,7 +187,11 @@ class _LocalWorker:
 
 
 class LocalExecutor:
-    """``workers`` local processes. Use as a context manager (or call ``close``) to stop them."""
+    """``workers`` local processes. Use as a context manager (or call ``close``) to stop them.
+
+    ``max_worker_rss_mb``: a worker whose peak resident memory has passed this many MB after a trial
+    is replaced by a fresh process (None or 0: never).
+    """
 
     def __init__(
         self,
@@ -178,6 +200,7 @@ class LocalExecutor:
         build_budget_s: float = DEFAULT_BUILD_BUDGET_S,
         start_method: str = "spawn",
         cache_size: int = DEFAULT_CACHE_SIZE,
+        max_worker_rss_mb: float | None = DEFAULT_MAX_WORKER_RSS_MB,
     ):
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
@@ -185,15 +208,22 @@ class LocalExecutor:
             raise ValueError(f"start_method must be 'spawn' or 'forkserver', got {start_method!r}")
         _check_budget("time_budget_s", time_budget_s)
         _check_budget("build_budget_s", build_budget_s)
+        _check_memory_limit(max_worker_rss_mb)
         self.workers = workers
         self.time_budget_s = time_budget_s
         self.build_budget_s = build_budget_s
         self.cache_size = cache_size
+        self.max_worker_rss_mb = max_worker_rss_mb or None
         self._context = multiprocessing.get_context(start_method)
         self._pool: list[_LocalWorker] = []
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": "local", "workers": self.workers, "time_budget_s": self.time_budget_s}
+        return {
+            "executor": "local",
+            "workers": self.workers,
+            "time_budget_s": self.time_budget_s,
+            "max_worker_rss_mb": self.max_worker_rss_mb,
+        }
 
     def __enter__(self) -> LocalExecutor:
         return self
@@ -241,6 +271,7 @@ class LocalExecutor:
                     row, worker.cached_keys = worker.conn.recv()
                     row = _complete_row(task, row)
                     worker.finished_tasks += 1
+                    replace = self._past_memory_limit(worker, row)
                 except (EOFError, OSError):
                     worker.process.join(timeout=5)  # a closed pipe: the worker died
                     row, replace = _lost_worker_row(task, worker.death()), True
@@ -252,9 +283,27 @@ class LocalExecutor:
                 continue
             worker.task = None
             if replace:
+                # Killed even when retired after a finished trial: its row and thumbnail are in, and
+                # SIGKILL frees a large heap at once instead of waiting on the interpreter's shutdown.
                 worker.kill()
                 self._pool[self._pool.index(worker)] = _LocalWorker(self._context, self.cache_size)
             yield row
+
+    def _past_memory_limit(self, worker: _LocalWorker, row: dict[str, Any]) -> bool:
+        """Whether ``worker``, which just produced ``row``, has passed its memory limit (logged)."""
+        peak = row.get("worker_peak_rss_mb")
+        if self.max_worker_rss_mb is None or peak is None or peak <= self.max_worker_rss_mb:
+            return False
+        log.warning(
+            "worker process %d reached a peak resident memory of %.1f MB after %d trial(s), past the limit "
+            "max_worker_rss_mb=%g: replacing it with a fresh process (Drake diagrams it dropped are freed only "
+            "when it ends)",
+            worker.process.pid,
+            peak,
+            worker.finished_tasks,
+            self.max_worker_rss_mb,
+        )
+        return True
 
 
 # ----------------------------------------------------------------------------------------------- ray
@@ -412,5 +461,7 @@ def make_executor(
             raise ValueError("--address only applies to --executor ray")
         return LocalExecutor(workers=workers or 1, time_budget_s=time_budget_s, **kwargs)
     if kind == "ray":
+        if kwargs.pop("max_worker_rss_mb", None) is not None:
+            raise ValueError("--max-worker-rss-mb only applies to --executor local (Ray has its own memory monitor)")
         return RayExecutor(address=address, workers=workers, time_budget_s=time_budget_s, **kwargs)
     raise ValueError(f"executor must be 'local' or 'ray', got {kind!r}")

@@ -10,13 +10,17 @@ cell and how to run one protocol run on it:
 
 Workers keep the cells they built (``CellCache``), so a segmenter's cell is built once per worker
 process, not once per trial. ``execute_task`` never raises: an exception inside the trial becomes an
-"error" row carrying the traceback, so one bad trial cannot stop a batch.
+"error" row carrying the traceback, so one bad trial cannot stop a batch. Every row carries its
+process's peak resident memory so far (``worker_peak_rss_mb``), which the local executor checks
+against its limit.
 """
 
 from __future__ import annotations
 
 import os
 import pickle
+import resource
+import sys
 import time
 import traceback
 from collections import OrderedDict
@@ -86,6 +90,23 @@ class CellCache:
         return cell, build_s
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory in MB (MiB).
+
+    On Linux the peak of this process image (VmHWM), not ``ru_maxrss``: Linux carries ru_maxrss over
+    exec, so a "spawn" worker's would start at its parent's peak (the batch process, checkpoints loaded).
+    """
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024  # kB
+    except (OSError, ValueError, IndexError):
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024 if sys.platform == "darwin" else 1024)  # bytes on macOS, KiB elsewhere
+
+
 def execute_task(task: TrialTask, cache: CellCache) -> dict[str, Any]:
     """Run one task in this process and return its result row (never raises)."""
     start = time.perf_counter()
@@ -108,6 +129,7 @@ def execute_task(task: TrialTask, cache: CellCache) -> dict[str, Any]:
     row["wall_s"] = time.perf_counter() - start
     row["build_s"] = build_s
     row["worker"] = f"{os.uname().nodename}:{os.getpid()}"
+    row["worker_peak_rss_mb"] = round(peak_rss_mb(), 1)
     return row
 
 
