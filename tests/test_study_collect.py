@@ -165,3 +165,96 @@ def test_tuned_operating_points_table(collect):
     assert "- wastegan: none met the FPR limit (lowest FPR 0.3)" in text
     assert "| no augmentation | no_aug_s0_tuned, no_aug_s1_tuned, no_aug_s2_tuned | 0, 1, 2 | 0.45 [" in text
     assert collect.tuned_section({}, {"roles": {}, "comparisons": []}, {}) == []
+
+
+def test_paper_verdicts_read_our_interval_against_the_papers_value(collect):
+    verdict = collect.paper_verdict
+    assert verdict(4.0, 7.0, 5.8) == "reproduces"
+    assert verdict(5.8, 7.0, 5.8) == verdict(1.0, 5.8, 5.8) == "reproduces"  # the ends belong to the interval
+    assert verdict(-12.0, -9.0, -10.0) == "reproduces"  # a negative figure (an FPR difference)
+    assert verdict(-1.0, 7.0, 5.8) == "cannot decide"
+    assert verdict(0.0, 5.8, 5.8) == "cannot decide"  # holds both, each at an end
+    assert verdict(-12.0, 0.0, -10.0) == "cannot decide"
+    assert verdict(1.0, 3.0, 5.8) == "same direction, smaller"
+    assert verdict(0.001, 5.79, 5.8) == "same direction, smaller"
+    assert verdict(6.0, 9.0, 5.8) == "same direction, larger"
+    assert verdict(-8.0, -2.0, -10.0) == "same direction, smaller"
+    assert verdict(-40.0, -40.0, -10.0) == "same direction, larger"  # a zero-width interval (equal seeds)
+    assert verdict(-1.0, 3.0, 5.8) == "contradicts"  # excludes the paper's value and holds 0
+    assert verdict(0.0, 3.0, 5.8) == "contradicts"  # 0 at an end is held
+    assert verdict(-5.0, -1.0, 5.8) == "contradicts"  # the opposite sign
+    assert verdict(2.0, 4.0, -10.0) == "contradicts"
+
+
+def sweep_cell(source: str, ratio: float, seed: int, miou: float) -> dict:
+    """A sweep cell's test.json as the report reads it (model, per-class IoU)."""
+    c = cell(source, ratio, seed, miou)
+    return {**c, "model": "m", "metrics": {"test": {"miou": miou, "iou": {}}}}
+
+
+def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, collect):
+    work, docs = tmp_path / "work", tmp_path / "docs"
+    # wasteGAN − real at three seeds (+3 points each); semanticGAN only at seed 0, so its comparison has no interval
+    cells = [sweep_cell(c["source"], c["ratio"], c["seed"], c["metrics"]["test"]["miou"]) for c in uneven_cells()]
+    cells.append(sweep_cell("semanticgan", 1.0, 0, 0.31))
+    for c in cells:
+        folder = work / "sweep" / "cells" / "m" / c["source"] / f"ratio_{c['ratio']:g}" / f"seed_{c['seed']}"
+        folder.mkdir(parents=True)
+        (folder / "test.json").write_text(json.dumps(c))
+    study = {"command": "reproduce.sh", "synthetic_pairs": 10, "gans": ["wastegan", "semanticgan"],
+             "ratios": [0.0, 1.0, 2.5, 5.0], "seeds": [0, 1, 2], "seg_scale": 32, "crop": 32, "gan_steps": 10,
+             "gan_batch": 8, "frames": {"plant_train": 6}, "seg_preset": "tiny", "seg_epochs": 1, "trial_runs": 20,
+             "paper_only_runs": 10, "scale": "quick",
+             "tuning": {"fpr_limit": 0.1, "seed": 1000, "trials": 2, "runs_per_trial": 4, "paper_only_runs": 2}}
+    (work / "study.json").write_text(json.dumps(study))
+    selection = {**seeded_selection(), "rule": "by validation mIoU"}
+    selection["roles"]["wastegan"].update(ratio=1.0, val_miou_mean=0.5)
+    (work / "selection.json").write_text(json.dumps(selection))
+    # robot trials of no_aug and wasteGAN only (semanticGAN's role never ran), at both operating points
+    for folder, suffix in (("trials", ""), ("trials_tuned", "_tuned")):
+        (work / folder).mkdir()
+        (work / folder / "summary.json").write_text(json.dumps(trials_summary(SEEDED_COUNTS, suffix)))
+
+    result = collect.report(work, docs)
+    rows = json.loads((docs / "results.json").read_text())["paper_vs_ours"]
+    assert rows == result["paper_vs_ours"]
+    by = {(r["figure"], r["where"]): r for r in rows}
+    assert len(by) == len(rows) == 2 + 2 * 9  # two mIoU gains, Table I's 3 pairs × 3 rates at two operating points
+
+    gain = by[("mIoU gain, wastegan − real", "plant test")]
+    assert (gain["paper"], gain["n_seeds"], gain["verdict"]) == (5.8, 3, "same direction, smaller")
+    assert gain["mean"] == pytest.approx(3.0) and gain["ci95"] == pytest.approx([3.0, 3.0])
+    one_seed = by[("mIoU gain, wastegan − semanticgan", "plant test")]
+    assert (one_seed["n_seeds"], one_seed["ci95"]) == (1, None)
+    assert one_seed["verdict"] == "not measured (one seed, no interval)"
+
+    # the paper's differences of its Table I rates, in percentage points
+    a_c = by[("A_C, wastegan − no_aug", "default operating point")]
+    assert (a_c["paper"], a_c["paper_note"], a_c["verdict"]) == (1.0, None, "same direction, larger")
+    assert a_c["mean"] == pytest.approx(20.0) and a_c["n_seeds"] == 3  # per seed +20, +15, +25
+    a_g = by[("A_G, wastegan − no_aug", "default operating point")]
+    assert (a_g["paper"], a_g["verdict"]) == (6.0, "cannot decide")  # per seed +10, +10, +25
+    fpr = by[("FPR, wastegan − no_aug", "default operating point")]
+    assert (fpr["paper"], fpr["verdict"]) == (-10.0, "same direction, larger")  # −40 at every seed
+    for where in ("default operating point", "tuned operating point"):
+        for pair in ("wastegan − semanticgan", "semanticgan − no_aug"):
+            for label in ("A_C", "A_G", "FPR"):
+                row = by[(f"{label}, {pair}", where)]
+                assert (row["verdict"], row["mean"], row["n_seeds"]) == ("not measured", None, 0)
+    assert by[("FPR, semanticgan − no_aug", "default operating point")]["paper"] == 40.0
+    tuned = by[("A_C, wastegan − no_aug", "tuned operating point")]
+    assert tuned["paper"] == 1.0 and tuned["paper_note"] == collect.TUNED_PAPER_NOTE
+    assert tuned["verdict"] == "same direction, larger"
+
+    text = (docs / "RESULTS.md").read_text()
+    section = text.split("## The paper's figures beside ours", 1)[1].split("\n## ", 1)[0]
+    assert "| mIoU gain, wastegan − real | plant test | +5.8 mIoU points | +3.0 [+3.0, +3.0] | 3 | " \
+           "same direction, smaller |" in section
+    assert "| mIoU gain, wastegan − semanticgan | plant test | +2.2 mIoU points | " in section
+    assert "| 1 | not measured (one seed, no interval) |" in section
+    assert "| FPR, wastegan − no_aug | default operating point | -10.0 pp | -40.0 [-40.0, -40.0] | 3 | " \
+           "same direction, larger |" in section
+    note = collect.TUNED_PAPER_NOTE
+    assert f"| A_C, wastegan − no_aug | tuned operating point | +1.0 pp ({note}) | +20.0 [" in section
+    assert "| A_G, semanticgan − no_aug | default operating point | -11.0 pp | n/a | 0 | not measured |" in section
+    assert sum(line.startswith("| ") for line in section.splitlines()) == 1 + len(rows)  # the header, then the rows

@@ -10,6 +10,7 @@ shipped), and no-aug is the real-only cells. Every sentence of the findings sect
 measured numbers. Differences in mIoU are paired by seed (each seed's augmented cells against the same
 seed's real-only cell), and so are differences in the robot's rates (each seed's segmenters ran the same
 scenes); either is called distinguishable from noise only when the 95% t-interval over seeds excludes zero.
+The section "The paper's figures beside ours" reads the same intervals against the paper's values (paper_verdict).
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ PAPER_MIOU_GAIN_VS_SEMANTICGAN = 2.2   # mIoU points, wasteGAN vs semanticGAN au
 PAPER_TABLE_I = {"no_aug": {"a_c": 0.44, "a_g": 0.29, "fpr": 0.3},
                  "semanticgan": {"a_c": 0.32, "a_g": 0.18, "fpr": 0.7},
                  "wastegan": {"a_c": 0.45, "a_g": 0.35, "fpr": 0.2}}
+PAPER_MIOU_GAINS = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL,  # (A, B) of paired_gain -> the paper's A − B
+                    ("wastegan", "semanticgan"): PAPER_MIOU_GAIN_VS_SEMANTICGAN}
 ROLE_LABELS = {"no_aug": "no augmentation", "wastegan": "wasteGAN (best ratio)",
                "semanticgan": "semanticGAN (best ratio)", "oracle": "oracle (ground-truth masks)"}
 METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
@@ -306,6 +309,8 @@ def find_gain(seg: dict, test: str, a: str, b: str) -> dict | None:
 # --- robot trials per role, over its seeds ---------------------------------------------------------------
 
 TRIAL_ROLES = ("no_aug", "semanticgan", "wastegan", "oracle")
+# The role differences A − B that the paper's Table I orders.
+TABLE_I_PAIRS = (("wastegan", "no_aug"), ("wastegan", "semanticgan"), ("semanticgan", "no_aug"))
 
 
 def role_runs(role: dict) -> list[dict]:
@@ -376,8 +381,7 @@ def role_comparisons(summary: dict | None, roles: dict[str, Any]) -> list[dict[s
     if not summary:
         return []
     out = []
-    for a, b in (("wastegan", "no_aug"), ("wastegan", "semanticgan"), ("semanticgan", "no_aug"),
-                 ("oracle", "wastegan"), ("oracle", "no_aug")):
+    for a, b in (*TABLE_I_PAIRS, ("oracle", "wastegan"), ("oracle", "no_aug")):
         for metric in METRIC_LABELS:
             d = role_difference(summary, roles, a, b, metric)
             if d is not None:
@@ -400,7 +404,72 @@ def find_difference(comparisons: list[dict[str, Any]], metric: str, a: str, b: s
     return next((c for c in comparisons if c["metric"] == metric and {c["a"], c["b"]} == {a, b}), None)
 
 
+# --- the paper's figures beside ours ---------------------------------------------------------------------
+
+TUNED_PAPER_NOTE = "the paper's only, untuned point"  # the paper tunes no operating point
+
+
+def paper_verdict(low: float, high: float, paper: float) -> str:
+    """How our 95% interval over seeds [low, high] reads against the paper's value (same units; the ends belong
+    to the interval)."""
+    holds_paper, holds_zero = low <= paper <= high, low <= 0.0 <= high
+    if holds_paper:
+        return "cannot decide" if holds_zero else "reproduces"
+    if holds_zero or np.sign(low) != np.sign(paper):  # zero inside, or the whole interval on the other side of it
+        return "contradicts"
+    # the interval lies on the paper's side of zero, wholly between zero and the paper's value or wholly beyond it
+    return "same direction, smaller" if abs(low) < abs(paper) else "same direction, larger"
+
+
+def paper_table_i_difference(a: str, b: str, metric: str) -> float:
+    """The paper's Table I rate of role a minus that of role b, in percentage points; rounded, since the table
+    has two decimals and 100 × (0.45 − 0.44) is 1.0000000000000009 in floating point."""
+    return round(100.0 * (PAPER_TABLE_I[a][metric] - PAPER_TABLE_I[b][metric]), 6)
+
+
+def paper_row(figure: str, where: str, unit: str, paper: float, ours: dict[str, Any] | None,
+              paper_note: str | None = None) -> dict[str, Any]:
+    """One figure of the paper beside our measurement of it: a paired_gain or role_difference entry, or None."""
+    if ours is None:
+        verdict = "not measured"
+    elif ours["ci95_points"] is None:
+        verdict = "not measured (one seed, no interval)"
+    else:
+        verdict = paper_verdict(*ours["ci95_points"], paper)
+    return {"figure": figure, "where": where, "unit": unit, "paper": paper, "paper_note": paper_note,
+            "mean": None if ours is None else ours["mean_points"],
+            "ci95": None if ours is None else ours["ci95_points"],
+            "n_seeds": 0 if ours is None else ours["n_seeds"], "verdict": verdict}
+
+
+def paper_figures(seg: dict, robot: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every figure of the paper this study measures: its mIoU gains on the primary test, and Table I's role
+    differences at the default operating point and, once tuned trials exist, at the tuned one."""
+    rows = [paper_row(f"mIoU gain, {a} − {b}", "plant test", "mIoU points", paper,
+                      find_gain(seg, PRIMARY_TEST, a, b)) for (a, b), paper in PAPER_MIOU_GAINS.items()]
+    points = [("default", "default operating point", None)]
+    if robot["tuned"]["roles"]:
+        points.append(("tuned", "tuned operating point", TUNED_PAPER_NOTE))
+    for key, where, note in points:
+        for a, b in TABLE_I_PAIRS:
+            for metric, label in METRIC_LABELS.items():
+                # role_comparisons gives each Table I pair in this order, so the sign is the paper's A − B
+                ours = next((c for c in robot[key]["comparisons"] if (c["a"], c["b"], c["metric"]) == (a, b, metric)),
+                            None)
+                paper = paper_table_i_difference(a, b, metric)
+                rows.append(paper_row(f"{label}, {a} − {b}", where, "pp", paper, ours, note))
+    return rows
+
+
 # --- sentences from numbers -------------------------------------------------------------------------------
+
+GAIN_AGREEMENT = {  # paper_verdict -> the clause describe_gain adds ("contradicts" depends on where zero lies)
+    "reproduces": " — the same direction as the paper, and the paper's value lies inside the interval",
+    "same direction, smaller": " — the same direction as the paper, but smaller than its value",
+    "same direction, larger": " — the same direction as the paper, but larger than its value",
+    "cannot decide": " — the interval holds both zero and the paper's value, so this run neither confirms nor "
+                     "rules out the paper's gain"}
+
 
 def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
     if g is None:
@@ -425,17 +494,13 @@ def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
         verdict = "not distinguishable from seed-to-seed noise"
     agree = ""
     if paper is not None and g["ci95_points"] is not None:
-        if g["ci95_points"][0] > 0:
-            agree = (" — the same direction as the paper" + (", and the paper's value lies inside the interval"
-                     if g["ci95_points"][0] <= paper <= g["ci95_points"][1] else
-                     f", but {'smaller' if g['mean_points'] < paper else 'larger'} than its value"))
-        elif g["ci95_points"][1] < 0:
-            agree = " — this DISAGREES with the paper's direction"
-        elif paper > 0 and g["ci95_points"][1] < paper:
-            agree = " — so this run does not reproduce the paper's gain (its value lies above the interval)"
+        against_paper = paper_verdict(*g["ci95_points"], paper)
+        if against_paper == "contradicts":
+            agree = (" — this DISAGREES with the paper's direction" if separated(g) else
+                     " — so this run does not reproduce the paper's gain (its value lies "
+                     f"{'above' if paper > g['ci95_points'][1] else 'below'} the interval)")
         else:
-            agree = (" — the interval holds both zero and the paper's value, so this run neither confirms nor "
-                     "rules out the paper's gain")
+            agree = GAIN_AGREEMENT[against_paper]
     return f"{text}: {verdict}{agree}."
 
 
@@ -647,14 +712,34 @@ def tuned_section(study: dict, robot_tuned: dict[str, Any], tunes: dict[str, dic
     return lines + table_i(robot_tuned["roles"], robot_tuned["comparisons"])
 
 
-def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, found, tuned_lines=()) -> str:
+def paper_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The paper_figures rows as a table, with the rule its verdicts follow."""
+    lines = ["## The paper's figures beside ours", "",
+             "Every figure of the paper this study measures, beside our mean and 95% t-interval over seeds (paired "
+             "by seed, as in the sections below). The verdict reads our interval: *reproduces* = it holds the "
+             "paper's value and excludes 0; *cannot decide* = it holds both; *same direction, smaller / larger* = "
+             "it has the paper's sign and excludes both 0 and the paper's value; *contradicts* = it excludes the "
+             "paper's value and holds 0 or has the opposite sign. Table I's values are differences of the paper's "
+             "rates; the rates themselves stand beside ours in the Table I section.", "",
+             "| figure | where | paper | ours: mean [95% CI] | seeds | verdict |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        paper = f"{r['paper']:+.1f} {r['unit']}" + (f" ({r['paper_note']})" if r["paper_note"] else "")
+        ours = "n/a" if r["mean"] is None else f"{r['mean']:+.1f}" + (
+            "" if r["ci95"] is None else f" [{r['ci95'][0]:+.1f}, {r['ci95'][1]:+.1f}]")
+        lines.append(f"| {r['figure']} | {r['where']} | {paper} | {ours} | {r['n_seeds']} | {r['verdict']} |")
+    return lines + [""]
+
+
+def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, found, tuned_lines=(),
+             paper_lines=()) -> str:
     lines = ["# Results: the paper's evaluation on the embedded benchmark", "",
              f"Produced by `{study['command']}` (benchmarks/study/reproduce.sh) and collected by "
              "benchmarks/study/collect_results.py; machine-readable copy: [results.json](results.json).", "",
              f"**Scale**: {found[0].removeprefix('Scale of this run: ')}", "",
              "## What this shows / where it disagrees", ""]
     lines += [f"- {s}" for s in found[1:]]
-    lines += ["", "## Data", "", "| split | frames |", "|---|---|"]
+    lines += ["", *paper_lines]
+    lines += ["## Data", "", "| split | frames |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in data["frames"].items()]
     lines += ["", f"Synthetic pairs per GAN: {study['synthetic_pairs']}.", ""]
     if data["figure"]:
@@ -705,12 +790,10 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
                          f"{delta} | {r['n']} | {ious} |")
         lines += ["", "| comparison (paired by seed, mean over the ratios listed) | ratios | mIoU points | 95% CI | "
                   "seeds | paper |", "|---|---|---|---|---|---|"]
-        paper = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL, ("wastegan", "semanticgan"):
-                 PAPER_MIOU_GAIN_VS_SEMANTICGAN}
         for g in seg["gains"].get(test, []):
             ci = "n/a (1 seed)" if g["ci95_points"] is None else \
                 f"[{g['ci95_points'][0]:+.1f}, {g['ci95_points'][1]:+.1f}]"
-            p = paper.get((g["a"], g["b"])) if test == PRIMARY_TEST else None
+            p = PAPER_MIOU_GAINS.get((g["a"], g["b"])) if test == PRIMARY_TEST else None
             lines.append(f"| {g['a']} − {g['b']} | {', '.join(f'{r:g}' for r in g['ratios'])} | "
                          f"{g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
                          f"{'—' if p is None else f'{p:+.1f}'} |")
@@ -764,16 +847,17 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     bars = copy_figure(work / "trials" / "bars.png", figures, "trials_bars.png")
     found = findings(study, data, gans, seg, robot, selection)
     tunes = {p.parent.name: read_json(p) for p in sorted((work / "tune").glob("*/tune_summary.json"))}
+    beside_paper = paper_figures(seg, robot)
     result = {"study": study, "timings_seconds": times, "elapsed_seconds": elapsed_seconds(work), "data": data,
               "gans": gans, "segmentation": seg, "selection": selection, "robot": robot,
               "trials": trials, "trials_tuned": tuned, "tuning": tunes, "paper": {
                   "miou_gain_vs_real_points": PAPER_MIOU_GAIN_VS_REAL,
                   "miou_gain_vs_semanticgan_points": PAPER_MIOU_GAIN_VS_SEMANTICGAN, "table_i": PAPER_TABLE_I},
-              "findings": found}
+              "paper_vs_ours": beside_paper, "findings": found}
     write_json(docs / "results.json", result)
     write_text(docs / "RESULTS.md",
                markdown(study, times, elapsed_seconds(work), data, gans, seg, selection, robot, bars, found,
-                        tuned_section(study, robot["tuned"], tunes)))
+                        tuned_section(study, robot["tuned"], tunes), paper_section(beside_paper)))
     print(f"wrote {docs / 'RESULTS.md'}, {docs / 'results.json'} and {figures}/", file=sys.stderr)
     return result
 
