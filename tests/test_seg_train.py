@@ -229,3 +229,24 @@ def test_region_loss_terms_score_whole_regions_and_train(toy, tmp_path):
     history = json.loads((tmp_path / "lovasz" / "history.json").read_text())
     assert len(history) == 1 and np.isfinite(history[0]["loss"]) and history[0]["loss"] > 0
     assert json.loads((tmp_path / "lovasz" / "run.json").read_text())["config"]["region_loss"] == "lovasz"
+
+
+def test_atrous_rates_travel_with_the_checkpoint_and_guard_fine_tuning(toy, tmp_path):
+    """DeepLabV3+'s ASPP dilations are part of the network: a checkpoint rebuilds them, and fine-tuning from a
+    checkpoint with other dilations (same weight shapes, other function) is refused."""
+    plain = load_preset("tiny", epochs=1, arch="DeepLabV3Plus")
+    cfg = load_preset("tiny", epochs=1, arch="DeepLabV3Plus", atrous_rates=[1, 2, 3])
+    assert plain.atrous_rates is None and cfg.atrous_rates == (1, 2, 3)
+    train_segmenter(cfg, toy, tmp_path / "rates", progress=False)
+    seg = Segmenter.load(tmp_path / "rates" / "best.pt")
+    assert seg.meta["model_options"] == {"decoder_atrous_rates": [1, 2, 3]}
+    dilations = [branch[0][0].dilation for branch in list(seg.model.decoder.aspp[0].convs)[1:4]]
+    assert dilations == [(1, 1), (2, 2), (3, 3)]
+    train_segmenter(plain, toy, tmp_path / "plain", progress=False)  # smp's default dilations
+    with pytest.raises(CheckpointError, match="cannot fine-tune.*model_options"):
+        train_segmenter(cfg, toy, tmp_path / "ft", init_from=tmp_path / "plain" / "best.pt", progress=False)
+    assert not (tmp_path / "ft" / "best.pt").exists()
+    with pytest.raises(ValueError, match="DeepLabV3Plus only"):
+        load_preset("tiny", atrous_rates=[1, 2, 3])  # tiny is a U-Net
+    with pytest.raises(ValueError, match="three dilations"):
+        load_preset("tiny", arch="DeepLabV3Plus", atrous_rates=[0, 2])

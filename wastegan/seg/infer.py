@@ -76,7 +76,8 @@ def argmax_channels(logits: torch.Tensor) -> torch.Tensor:
 def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: str,
                     classes: list[str] | tuple[str, ...], scale: int, crop: int, output_stride: int,
                     mean=IMAGENET_MEAN, std=IMAGENET_STD, provenance: dict[str, Any] | None = None,
-                    calibration: dict[str, Any] | None = None) -> dict[str, Any]:
+                    calibration: dict[str, Any] | None = None,
+                    model_options: dict[str, Any] | None = None) -> dict[str, Any]:
     """The dict ``Segmenter.load`` reads (only builtins and tensors, so ``weights_only`` loading works)."""
     return {
         "format": CHECKPOINT_FORMAT,
@@ -90,6 +91,7 @@ def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: 
         "crop": int(crop),
         "calibration": calibration,
         "output_stride": int(output_stride),
+        "model_options": dict(model_options or {}),
         "normalization": {"input": "rgb / 255", "mean": list(mean), "std": list(std)},
         "state_dict": {k: v.detach().cpu().clone() for k, v in state_dict.items()},
         **(provenance or {}),
@@ -148,7 +150,8 @@ class Segmenter:
 
         ckpt = read_checkpoint(path)
         try:
-            model = build_model(ckpt["arch"], ckpt["encoder"], ckpt["num_classes"])
+            model = build_model(ckpt["arch"], ckpt["encoder"], ckpt["num_classes"],
+                                options=ckpt.get("model_options"))
             model.load_state_dict(ckpt["state_dict"])
         except (RuntimeError, ValueError, KeyError) as err:
             raise CheckpointError(f"{path}: weights do not fit {ckpt['arch']}/{ckpt['encoder']}: {err}") from None

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -66,19 +67,39 @@ def model_slug(arch: str, encoder: str) -> str:
     return f"{canonical_arch(arch)}-{canonical_encoder(encoder)}"
 
 
+def head_options(arch: str, atrous_rates: tuple[int, ...] | list[int] | None) -> dict[str, Any]:
+    """Keyword arguments of the smp head beyond its defaults (stored in checkpoints as ``model_options``).
+
+    ``atrous_rates`` are DeepLabV3+'s ASPP dilations (smp default 12, 24, 36, chosen for 512² inputs at
+    stride 16). A 64² training patch is a 4x4 map at stride 16, where a dilation of 12 reads only zero
+    padding, while the whole 213x160 frame at inference is 14x10: the branch sees different things in
+    training and use. Rates that fit the patch's map (e.g. 1, 2, 3) keep the two alike.
+    """
+    if atrous_rates is None:
+        return {}
+    if canonical_arch(arch) != "DeepLabV3Plus":
+        raise ValueError(f"atrous_rates apply to DeepLabV3Plus only, not {arch}")
+    rates = [int(r) for r in atrous_rates]
+    if len(rates) != 3 or min(rates) < 1:
+        raise ValueError(f"atrous_rates must be three dilations >= 1, got {list(atrous_rates)}")
+    return {"decoder_atrous_rates": rates}
+
+
 def build_model(arch: str, encoder: str, num_classes: int,
-                encoder_weights: str | os.PathLike | None = None) -> nn.Module:
+                encoder_weights: str | os.PathLike | None = None,
+                options: dict[str, Any] | None = None) -> nn.Module:
     """A randomly initialised smp model ``arch`` over ``encoder`` with ``num_classes`` output channels.
 
     ``encoder_weights`` is an optional local file with encoder parameters (see ``load_encoder_weights``);
-    nothing is ever fetched from the network.
+    nothing is ever fetched from the network. ``options`` are extra head arguments (``head_options``).
     """
     import segmentation_models_pytorch as smp
 
     arch, encoder = canonical_arch(arch), canonical_encoder(encoder)
     if num_classes < 2:
         raise ValueError(f"num_classes must be >= 2, got {num_classes}")
-    model = getattr(smp, arch)(encoder_name=encoder, encoder_weights=None, in_channels=3, classes=num_classes)
+    model = getattr(smp, arch)(encoder_name=encoder, encoder_weights=None, in_channels=3, classes=num_classes,
+                               **(options or {}))
     if encoder_weights is not None:
         load_encoder_weights(model, encoder_weights)
     else:

@@ -72,7 +72,7 @@ from wastegan.seg.infer import (
     read_checkpoint,
 )
 from wastegan.seg.metrics import ConfusionMatrix
-from wastegan.seg.models import build_model, canonical_arch, canonical_encoder, output_stride
+from wastegan.seg.models import build_model, canonical_arch, canonical_encoder, head_options, output_stride
 
 log = logging.getLogger(__name__)
 PRESET_DIR = Path(__file__).parent / "presets"
@@ -102,6 +102,7 @@ class TrainConfig:
     class_weight_power: float = 1.0  # weights ** power (wastegan.seg.data.class_weights)
     region_loss: str = "none"        # added to the cross-entropy: "dice" or "lovasz" (smp.losses), or "none"
     region_loss_weight: float = 1.0  # its factor
+    atrous_rates: tuple[int, int, int] | None = None  # DeepLabV3+ ASPP dilations (None = smp's 12, 24, 36)
     augment: bool = True
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
@@ -131,6 +132,8 @@ class TrainConfig:
             raise ValueError(f"region_loss must be one of {', '.join(REGION_LOSSES)}, got {self.region_loss!r}")
         if not self.region_loss_weight >= 0:
             raise ValueError(f"region_loss_weight must be >= 0, got {self.region_loss_weight}")
+        if self.atrous_rates is not None:
+            self.atrous_rates = tuple(head_options(self.arch, self.atrous_rates)["decoder_atrous_rates"])
         if self.class_weighting not in WEIGHTINGS:
             raise ValueError(f"class_weighting must be one of {', '.join(WEIGHTINGS)}, got {self.class_weighting!r}")
         return self
@@ -272,9 +275,10 @@ def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
     """Start from a trained segmenter checkpoint (fine-tuning); it must match arch/encoder/classes/size."""
     ckpt = read_checkpoint(path)
     mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "scale": cfg.scale,
-            "crop": cfg.crop}
+            "crop": cfg.crop, "model_options": head_options(cfg.arch, cfg.atrous_rates)}
+    theirs = {**ckpt, "model_options": ckpt.get("model_options") or {}}  # absent: the head's defaults
     for key, value in mine.items():
-        if ckpt.get(key) != value:
+        if theirs.get(key) != value:
             raise CheckpointError(f"{path}: cannot fine-tune from it: {key} is {ckpt.get(key)!r}, expected {value!r}")
     model.load_state_dict(ckpt["state_dict"])
 
@@ -324,7 +328,8 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         log.warning("%s has no val split: keeping the final weights (no best-of-epochs selection)", real)
 
     torch.manual_seed(cfg.seed)
-    model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights)
+    model_options = head_options(cfg.arch, cfg.atrous_rates)
+    model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights, options=model_options)
     if init_from is not None and not has_state:
         _load_init(model, Path(init_from), cfg)
     model = model.to(device)
@@ -403,7 +408,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         torch_save(out / "best.pt", make_checkpoint(best.state, arch=cfg.arch, encoder=cfg.encoder,
                                                     classes=CLASS_NAMES, scale=cfg.scale, crop=cfg.crop,
                                                     output_stride=stride, provenance=extra,
-                                                    calibration=calibration))
+                                                    calibration=calibration, model_options=model_options))
 
     epochs = tqdm(range(start_epoch, cfg.epochs), desc=f"train {out.name}", unit="epoch", initial=start_epoch,
                   total=cfg.epochs, disable=not progress)
