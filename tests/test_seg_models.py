@@ -68,3 +68,23 @@ def test_bad_encoder_weights_files(tmp_path):
     torch.save({"foo.weight": torch.zeros(3)}, unrelated)
     with pytest.raises(ValueError, match="no parameter matches"):
         load_encoder_weights(model, unrelated)
+
+
+def test_head_options_set_decoder_widths_and_refuse_what_a_head_lacks():
+    from wastegan.seg.models import head_options
+
+    assert head_options("Unet") == {} and head_options("deeplabv3plus", None, None) == {}
+    unet = build_model("Unet", "tu-mobilenetv3_small_050", 5,
+                       options=head_options("Unet", decoder_channels=(32, 16, 16, 8, 8)))
+    assert unet.segmentation_head[0].in_channels == 8
+    deeplab = build_model("DeepLabV3Plus", "tu-mobilenetv3_small_050", 5,
+                          options=head_options("DeepLabV3Plus", atrous_rates=(1, 2, 3), decoder_channels=64))
+    assert deeplab.segmentation_head[0].in_channels == 64
+    with torch.no_grad():
+        assert unet.eval()(torch.zeros(1, 3, 32, 64)).shape == deeplab.eval()(torch.zeros(1, 3, 32, 64)).shape
+    with pytest.raises(ValueError, match="five widths"):
+        head_options("Unet", decoder_channels=64)
+    with pytest.raises(ValueError, match="one width"):
+        head_options("DeepLabV3Plus", decoder_channels=(64, 32))
+    with pytest.raises(ValueError, match="DeepLabV3Plus only"):
+        head_options("Unet", atrous_rates=(1, 2, 3))

@@ -67,22 +67,39 @@ def model_slug(arch: str, encoder: str) -> str:
     return f"{canonical_arch(arch)}-{canonical_encoder(encoder)}"
 
 
-def head_options(arch: str, atrous_rates: tuple[int, ...] | list[int] | None) -> dict[str, Any]:
+def head_options(arch: str, atrous_rates: tuple[int, ...] | list[int] | None = None,
+                 decoder_channels: int | tuple[int, ...] | list[int] | None = None) -> dict[str, Any]:
     """Keyword arguments of the smp head beyond its defaults (stored in checkpoints as ``model_options``).
 
     ``atrous_rates`` are DeepLabV3+'s ASPP dilations (smp default 12, 24, 36, chosen for 512² inputs at
     stride 16). A 64² training patch is a 4x4 map at stride 16, where a dilation of 12 reads only zero
-    padding, while the whole 213x160 frame at inference is 14x10: the branch sees different things in
-    training and use. Rates that fit the patch's map (e.g. 1, 2, 3) keep the two alike.
+    padding, while the whole 213x160 frame at inference is 14x10: rates such as 1, 2, 3 keep the two alike.
+
+    ``decoder_channels`` set the decoder's width: five stage widths for U-Net (smp default 256, 128, 64,
+    32, 16), one width for DeepLabV3+ (default 256). The decoder runs at high resolution, so on a CPU its
+    width costs as much inference time as the encoder (U-Net/ResNet-18 over a 224x160 frame: 79 ms with the
+    default widths, 49 ms with 128, 64, 32, 16, 8; one thread).
     """
-    if atrous_rates is None:
-        return {}
-    if canonical_arch(arch) != "DeepLabV3Plus":
-        raise ValueError(f"atrous_rates apply to DeepLabV3Plus only, not {arch}")
-    rates = [int(r) for r in atrous_rates]
-    if len(rates) != 3 or min(rates) < 1:
-        raise ValueError(f"atrous_rates must be three dilations >= 1, got {list(atrous_rates)}")
-    return {"decoder_atrous_rates": rates}
+    arch = canonical_arch(arch)
+    options: dict[str, Any] = {}
+    if atrous_rates is not None:
+        if arch != "DeepLabV3Plus":
+            raise ValueError(f"atrous_rates apply to DeepLabV3Plus only, not {arch}")
+        rates = [int(r) for r in atrous_rates]
+        if len(rates) != 3 or min(rates) < 1:
+            raise ValueError(f"atrous_rates must be three dilations >= 1, got {list(atrous_rates)}")
+        options["decoder_atrous_rates"] = rates
+    if decoder_channels is not None:
+        if arch == "Unet":
+            widths = [int(c) for c in decoder_channels] if not isinstance(decoder_channels, int) else []
+            if len(widths) != 5 or min(widths) < 1:
+                raise ValueError(f"decoder_channels of a Unet must be five widths >= 1, got {decoder_channels}")
+            options["decoder_channels"] = widths
+        else:
+            if not isinstance(decoder_channels, int) or decoder_channels < 1:
+                raise ValueError(f"decoder_channels of a DeepLabV3Plus must be one width >= 1, got {decoder_channels}")
+            options["decoder_channels"] = int(decoder_channels)
+    return options
 
 
 def build_model(arch: str, encoder: str, num_classes: int,

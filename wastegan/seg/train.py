@@ -103,6 +103,7 @@ class TrainConfig:
     region_loss: str = "none"        # added to the cross-entropy: "dice" or "lovasz" (smp.losses), or "none"
     region_loss_weight: float = 1.0  # its factor
     atrous_rates: tuple[int, int, int] | None = None  # DeepLabV3+ ASPP dilations (None = smp's 12, 24, 36)
+    decoder_channels: int | tuple[int, ...] | None = None  # decoder width(s) (None = smp's; models.head_options)
     augment: bool = True
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
@@ -132,8 +133,11 @@ class TrainConfig:
             raise ValueError(f"region_loss must be one of {', '.join(REGION_LOSSES)}, got {self.region_loss!r}")
         if not self.region_loss_weight >= 0:
             raise ValueError(f"region_loss_weight must be >= 0, got {self.region_loss_weight}")
+        options = head_options(self.arch, self.atrous_rates, self.decoder_channels)
         if self.atrous_rates is not None:
-            self.atrous_rates = tuple(head_options(self.arch, self.atrous_rates)["decoder_atrous_rates"])
+            self.atrous_rates = tuple(options["decoder_atrous_rates"])
+        if isinstance(self.decoder_channels, (list, tuple)):
+            self.decoder_channels = tuple(options["decoder_channels"])
         if self.class_weighting not in WEIGHTINGS:
             raise ValueError(f"class_weighting must be one of {', '.join(WEIGHTINGS)}, got {self.class_weighting!r}")
         return self
@@ -275,7 +279,7 @@ def _load_init(model: torch.nn.Module, path: Path, cfg: TrainConfig) -> None:
     """Start from a trained segmenter checkpoint (fine-tuning); it must match arch/encoder/classes/size."""
     ckpt = read_checkpoint(path)
     mine = {"arch": cfg.arch, "encoder": cfg.encoder, "classes": list(CLASS_NAMES), "scale": cfg.scale,
-            "crop": cfg.crop, "model_options": head_options(cfg.arch, cfg.atrous_rates)}
+            "crop": cfg.crop, "model_options": head_options(cfg.arch, cfg.atrous_rates, cfg.decoder_channels)}
     theirs = {**ckpt, "model_options": ckpt.get("model_options") or {}}  # absent: the head's defaults
     for key, value in mine.items():
         if theirs.get(key) != value:
@@ -328,7 +332,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         log.warning("%s has no val split: keeping the final weights (no best-of-epochs selection)", real)
 
     torch.manual_seed(cfg.seed)
-    model_options = head_options(cfg.arch, cfg.atrous_rates)
+    model_options = head_options(cfg.arch, cfg.atrous_rates, cfg.decoder_channels)
     model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights, options=model_options)
     if init_from is not None and not has_state:
         _load_init(model, Path(init_from), cfg)
