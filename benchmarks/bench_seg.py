@@ -1,6 +1,7 @@
 """Segmenter speed on the CPU or a CUDA GPU (--device): training seconds per epoch and inference ms per camera frame.
 
-Per model (the paper's eight head x encoder combinations, or a subset given with --models):
+Per model (the default preset's network first, then the paper's eight head x encoder combinations, or the
+models given with --models; each runs the default recipe, the default network with its preset's head options):
 - training: the real training loop (``train_segmenter``, the default recipe: scale 160, 64² patches,
   8 patches per frame per epoch, batch 16, AdamW + OneCycle, class-weighted CE, augmentation on) over
   100 frames; the last epoch's wall time is reported (epoch 1 also decodes and caches the frames);
@@ -43,7 +44,6 @@ from wastegan.seg.train import load_preset, train_segmenter
 TARGET_FPS = 5.0
 TARGET_CAMERA_MS = 40.0  # per 320x240 camera frame, default model, default scale
 FORMER_SCALE = 64        # the former convention: short side = the 64² GAN's resolution
-DEFAULT_MODEL = ("DeepLabV3Plus", "tu-mobilenetv3_large_100")
 
 
 def median_ms(seg: Segmenter, frame: np.ndarray, runs: int) -> tuple[float, float]:
@@ -77,7 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     device = resolve_device(args.device)
     print(device_note(args.device, device), flush=True)
     torch.set_num_threads(args.threads)
-    models = [tuple(m.split(":", 1)) for m in args.models] if args.models else list(PAPER_MODELS)
+    default_cfg = load_preset("default")
+    default_model = (default_cfg.arch, default_cfg.encoder)  # the preset owns the default network and its head
+    models = ([tuple(m.split(":", 1)) for m in args.models] if args.models
+              else [default_model] + [m for m in PAPER_MODELS if m != default_model])
     rng = np.random.default_rng(0)
     frame, _ = toy_frame(rng, 640, 480, objects=6)
     camera_frame, _ = toy_frame(rng, 320, 240, objects=4)
@@ -110,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
                    "infer_cpu_ms_640x480": cpu_ms,
                    "fps_ratio_to_target": (1000.0 / ms) / TARGET_FPS,
                    "meets_camera_target": cam_ms <= TARGET_CAMERA_MS,
-                   "default_model": (cfg.arch, cfg.encoder) == DEFAULT_MODEL,
+                   "default_model": (cfg.arch, cfg.encoder) == default_model,
+                   "model_options": seg.meta.get("model_options", {}),
                    "train_seconds_total": summary["train_seconds"]}
             rows.append(row)
             print(f"{row['model']:<40} {epoch_s:7.2f} s/epoch  {cam_ms:6.1f} ms/320x240 (scale {cfg.scale}; "

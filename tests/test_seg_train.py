@@ -250,3 +250,15 @@ def test_atrous_rates_travel_with_the_checkpoint_and_guard_fine_tuning(toy, tmp_
         load_preset("tiny", atrous_rates=[1, 2, 3])  # tiny is a U-Net
     with pytest.raises(ValueError, match="three dilations"):
         load_preset("tiny", arch="DeepLabV3Plus", atrous_rates=[0, 2])
+
+
+def test_another_network_takes_the_recipe_but_not_the_head_options(tmp_path):
+    preset = tmp_path / "narrow.yaml"
+    preset.write_text("arch: Unet\nencoder: tu-mobilenetv3_small_050\nscale: 32\ncrop: 32\n"
+                      "decoder_channels: [32, 16, 16, 8, 8]\nepochs: 7\n")
+    own = load_preset(preset)
+    assert own.decoder_channels == (32, 16, 16, 8, 8) and own.for_model("unet", own.encoder) == own
+    other = load_preset(preset, arch="DeepLabV3Plus")  # a five-width U-Net decoder means nothing here
+    assert (other.arch, other.decoder_channels, other.epochs) == ("DeepLabV3Plus", None, 7)
+    assert load_preset(preset, arch="DeepLabV3Plus", atrous_rates=[1, 2, 3]).atrous_rates == (1, 2, 3)
+    assert own.for_model("Unet", "resnet18").decoder_channels is None

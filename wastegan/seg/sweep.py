@@ -211,7 +211,7 @@ def run_cell(cfg: TrainConfig, cell: Cell, out: Path, real: Path, sources: dict[
     from wastegan.seg.eval import evaluate
 
     folder = cell.folder(out)
-    cell_cfg = dataclasses.replace(cfg, arch=cell.arch, encoder=cell.encoder, seed=cell.seed)
+    cell_cfg = dataclasses.replace(cfg.for_model(cell.arch, cell.encoder), seed=cell.seed)
     init = None
     if finetune and cell.ratio > 0:
         init = Cell(cell.arch, cell.encoder, REAL_ONLY, 0.0, cell.seed).folder(out) / "best.pt"

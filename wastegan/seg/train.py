@@ -142,6 +142,15 @@ class TrainConfig:
             raise ValueError(f"class_weighting must be one of {', '.join(WEIGHTINGS)}, got {self.class_weighting!r}")
         return self
 
+    def for_model(self, arch: str, encoder: str) -> TrainConfig:
+        """The same recipe for another network. Head options (``atrous_rates``, ``decoder_channels``) belong
+        to the network they were chosen for, so they are dropped when the head or the encoder changes."""
+        arch, encoder = canonical_arch(arch), canonical_encoder(encoder)
+        if (arch, encoder) == (self.arch, self.encoder):
+            return dataclasses.replace(self)
+        return dataclasses.replace(self, arch=arch, encoder=encoder, atrous_rates=None,
+                                   decoder_channels=None).validate()
+
 
 REGION_LOSSES = ("none", "dice", "lovasz")
 
@@ -180,14 +189,22 @@ def preset_names() -> list[str]:
 
 def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> TrainConfig:
     """TrainConfig from a packaged preset name (``default``, ``tiny``, ``paper``) or a YAML path;
-    ``overrides`` that are not None replace preset values."""
+    ``overrides`` that are not None replace preset values. An ``arch`` / ``encoder`` override runs the
+    preset's recipe on that network (``TrainConfig.for_model``: the preset's head options are dropped
+    unless given too)."""
     path = Path(preset)
     if not path.suffix:
         path = PRESET_DIR / f"{preset}.yaml"
         if not path.is_file():
             raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(preset_names())} or a YAML file")
     given = {k: v for k, v in overrides.items() if v is not None}
-    return load_yaml(TrainConfig, path, given).validate()
+    model = {k: given.pop(k) for k in ("arch", "encoder") if k in given}
+    head = {k: given.pop(k) for k in ("atrous_rates", "decoder_channels") if model and k in given}
+    cfg = load_yaml(TrainConfig, path, given)
+    if model:
+        cfg = dataclasses.replace(cfg.validate().for_model(model.get("arch", cfg.arch),
+                                                           model.get("encoder", cfg.encoder)), **head)
+    return cfg.validate()
 
 
 def augment_batch(images: torch.Tensor, masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
