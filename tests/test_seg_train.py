@@ -81,6 +81,17 @@ def test_checkpoint_records_model_scale_data_and_val_miou(trained, toy):
     assert seg.meta["val_miou"] == pytest.approx(best_val)
 
 
+def test_training_shows_its_curves_and_predictions_while_it_runs(trained):
+    out, _ = trained
+    history = json.loads((out / "history.json").read_text())
+    lines = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert lines == history and [r["epoch"] for r in lines] == [1, 2, 3, 4, 5, 6]
+    assert set(lines[-1]["val_iou"]) == {"background", "rigid_plastic", "cardboard", "metal", "soft_plastic"}
+    assert lines[-1]["val_miou"] == pytest.approx(np.mean(list(lines[-1]["val_iou"].values())))
+    for name in ("training.png", "samples.png"):
+        assert (out / name).stat().st_size > 10_000, name
+
+
 def test_best_weights_are_a_copy_not_a_reference():
     model = torch.nn.Sequential(torch.nn.Linear(3, 2), torch.nn.BatchNorm1d(2))
     keeper = BestWeights()
@@ -120,6 +131,8 @@ def test_resume_after_a_crash_gives_the_same_weights(toy, tmp_path, monkeypatch)
     b = torch.load(tmp_path / "crashed" / "last.pt", weights_only=True)["model"]
     for k in a:
         assert torch.equal(a[k], b[k]), k
+    lines = (tmp_path / "crashed" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["epoch"] for line in lines] == [1, 2]  # epoch 2's first try left no line
 
 
 def test_existing_run_folder_is_refused_and_left_intact(trained, toy, tmp_path):

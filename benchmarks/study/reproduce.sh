@@ -35,13 +35,13 @@ SCALE=${SCALE:-full}
 case "$SCALE" in
   full)  : "${SEG_SCALE:=160}" "${CROP:=128}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=2000}" "${GAN_BATCH:=8}" "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
            "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" \
-           "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study}" "${DOCS:=docs}" \
+           "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study}" "${DOCS:=docs}" \
            "${THREADS:=2}" "${WORKERS:=2}" ;;
   # cpu: the *_cpu GAN presets (collapse guard, CPU widths, lr and EMA chosen for the 2-core budget)
   # on 64² patches of frames at short side 160, the segmenters' default scale.
   cpu)   : "${SEG_SCALE:=160}" "${CROP:=64}" "${GAN_SUFFIX:=_cpu}" "${GAN_STEPS:=6000}" "${GAN_BATCH:=8}" \
            "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" \
-           "${N_LAB:=100}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=20}" "${RUNS:=58}" \
+           "${N_LAB:=100}" "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${RUNS:=58}" \
            "${PAPER_ONLY_RUNS:=10}" "${WORK:=out/study_cpu}" "${DOCS:=docs}" "${THREADS:=1}" "${WORKERS:=2}" \
            "${CHECKPOINT_EVERY:=250}"
          # Three seeds at ratios 0-2.5 for the two GANs the paper compares, ratios 5 and 10 at the first
@@ -55,11 +55,12 @@ case "$SCALE" in
   # batch 8 (GAN_STEPS=40000 runs a quarter of them), all ratios up to 25 at three seeds, the paper presets.
   gpu)   : "${SEG_SCALE:=256}" "${CROP:=256}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=160000}" "${GAN_BATCH:=8}" \
            "${N_TRAIN:=100}" "${N_VAL:=40}" "${N_TEST:=300}" "${N_LAB:=100}" "${RATIOS:=0,1,2.5,5,10,25}" \
-           "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${EPOCHS:=20}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" \
+           "${SEEDS:=0,1,2}" "${SEG_PRESET:=default}" "${RUNS:=58}" "${PAPER_ONLY_RUNS:=10}" \
            "${WORK:=out/study_gpu}" "${THREADS:=2}" "${WORKERS:=2}" "${CHECKPOINT_EVERY:=2000}" \
            "${DEVICE:=cuda}" ;;
   *) echo "SCALE must be 'full', 'cpu', 'quick' or 'gpu', got '$SCALE'" >&2; exit 2 ;;
 esac
+: "${EPOCHS:=$($PY -c "from wastegan.seg.train import load_preset; print(load_preset('$SEG_PRESET').epochs)")}"
 : "${DEVICE:=cpu}"                            # --device of GAN training, generation and the sweep (cpu: as measured)
 : "${GPUS:=1}"                                # > 1: GANs and sweep cells as Ray tasks over that many GPUs
 : "${NPROC:=1}"                               # > 1: each GAN trained by torchrun on NPROC GPUs (GAN_BATCH global)

@@ -24,7 +24,9 @@ or refused):
     config.yaml   the resolved TrainConfig (re-run with --preset config.yaml)
     last.pt       atomic training state after each epoch (model, optimiser, schedule, RNG, best copy)
     best.pt       the segmenter checkpoint (``Segmenter.load``), rewritten atomically when val improves
-    history.json  per-epoch loss, val mIoU, seconds
+    history.json  per-epoch loss, val mIoU and per-class IoU, seconds
+    metrics.jsonl the same, one line per epoch as it ends; training.png its curves; samples.png fixed val
+                  frames with truth and the predictions of the best epoch so far (``wastegan.seg.monitor``)
     summary.json  what was trained on, final/best val mIoU
 
 Device and data parallelism (``wastegan.device``, ``wastegan.distributed``): the model trains on
@@ -73,6 +75,7 @@ from wastegan.seg.infer import (
 )
 from wastegan.seg.metrics import ConfusionMatrix
 from wastegan.seg.models import build_model, canonical_arch, canonical_encoder, head_options, output_stride
+from wastegan.seg.monitor import SegmenterMonitor
 
 log = logging.getLogger(__name__)
 PRESET_DIR = Path(__file__).parent / "presets"
@@ -431,6 +434,9 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                                                     output_stride=stride, provenance=extra,
                                                     calibration=calibration, model_options=model_options))
 
+    monitor = SegmenterMonitor(out, val_set) if main else None
+    if main:
+        monitor.restore(history)
     epochs = tqdm(range(start_epoch, cfg.epochs), desc=f"train {out.name}", unit="epoch", initial=start_epoch,
                   total=cfg.epochs, disable=not progress)
     for epoch in epochs:
@@ -461,6 +467,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         val_miou = val["miou"] if val is not None else None
         improved = best.offer(val_miou, model, epoch + 1) if main else False
         entry = {"epoch": epoch + 1, "loss": sum(losses) / max(len(losses), 1), "val_miou": val_miou,
+                 "val_iou": val["iou"] if val is not None else None,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0, "best": improved}
         history.append(entry)
         if improved:
@@ -478,6 +485,9 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                 **extra,
             })
             write_json(out / "history.json", history)
+            monitor.record(entry)
+            if improved:
+                monitor.samples(model, stride, epoch + 1)
         epochs.set_postfix(loss=f"{entry['loss']:.3f}", val_miou="-" if val_miou is None else f"{val_miou:.3f}")
 
     if not main:  # rank 0 calibrates and writes the summary; the others return it
