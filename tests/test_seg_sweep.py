@@ -130,10 +130,11 @@ def test_cli_train_then_eval(data, tmp_path):
     assert result.exit_code == 2 and "checkpoint not found" in result.output
 
 
-def test_default_preset_is_the_robot_model():
+def test_default_preset_is_the_measured_recipe():
     cfg = load_preset("default")
-    assert (cfg.arch, cfg.encoder, cfg.scale, cfg.crop, cfg.epochs, cfg.batch_size) == (
-        "DeepLabV3Plus", "tu-mobilenetv3_large_100", 160, 64, 20, 16)
+    assert (cfg.arch, cfg.encoder, cfg.decoder_channels, cfg.scale, cfg.crop, cfg.epochs, cfg.batch_size) == (
+        "Unet", "resnet18", (128, 64, 32, 16, 8), 160, 64, 80, 16)
+    assert load_preset("default", arch="DeepLabV3Plus", encoder="tu-mobilenetv3_large_100").decoder_channels is None
     assert (cfg.crops_per_frame, cfg.scale_jitter, cfg.focus_prob, cfg.calibrate) == (8, (0.8, 1.25), 0.5, True)
     tiny = load_preset("tiny")
     assert (tiny.scale, tiny.crop, tiny.crops_per_frame, tiny.scale_jitter, tiny.focus_prob, tiny.calibrate) == (

@@ -32,9 +32,10 @@ SAMPLES_NAME = "samples.png"
 class SegmenterMonitor:
     """Writes metrics.jsonl / training.png / samples.png in a segmenter's run folder (rank 0 only)."""
 
-    def __init__(self, out: str | os.PathLike, val_set=None, n_samples: int = 4):
+    def __init__(self, out: str | os.PathLike, val_set=None, n_samples: int = 4, split: str = "val"):
         self.out = Path(out)
         self.val_set = val_set
+        self.split = split  # how the sample frames are titled
         self.records: list[dict[str, Any]] = []
         n = len(val_set) if val_set is not None else 0
         self.sample_indices = sorted({int(i) for i in np.linspace(0, n - 1, min(n_samples, n))}) if n else []
@@ -104,7 +105,7 @@ class SegmenterMonitor:
             for row, tile in enumerate((image, colorize_mask(item["mask"].numpy()), colorize_mask(pred))):
                 axes[row, col].imshow(tile)
                 axes[row, col].axis("off")
-            axes[0, col].set_title(f"val frame {i}", fontsize=8)
+            axes[0, col].set_title(f"{self.split} frame {i}", fontsize=8)
         for row, label in enumerate(("image", "truth", f"prediction (epoch {epoch})")):
             axes[row, 0].text(-0.05, 0.5, label, transform=axes[row, 0].transAxes, rotation=90, ha="right",
                               va="center", fontsize=8)
@@ -116,4 +117,4 @@ class SegmenterMonitor:
         fig.legend(handles=[Patch(color=np.asarray(CLASS_COLORS[c]) / 255.0, label=CLASS_NAMES[c])
                             for c in range(NUM_CLASSES)], loc="lower center", ncol=NUM_CLASSES, fontsize=8)
         fig.tight_layout(rect=(0, 0.04, 1, 1))
-        return save_figure(fig, self.out / SAMPLES_NAME)
+        return save_figure(fig, self.out / SAMPLES_NAME, dpi=80)
