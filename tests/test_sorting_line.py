@@ -15,11 +15,14 @@ from drake_systems.postprocess import ImageEffects, apply_effects, motion_blur_k
 from drake_systems.presets import PostProcessPreset, load_preset
 from drake_systems.scene import sample_scene
 
-# sha256[:16] of (rgb, mask) bytes of frame i of split "train", seed 0, at 96x72, rendered by the code
-# before the sorting-line revision (domains "plant" and "lab" of render version 2).
+# sha256[:16] of (rgb, mask) bytes of frame i of split "train", seed 0, at 96x72, as the first worlds render
+# (domains "plant" and "lab" of render version 2, before the sorting-line revision) with the library versions
+# pinned in pyproject.toml. The plant_v1 digests were recorded again when the pins were added: the first
+# ones (42f83abbf81c7fe6 / 6d6e1883a31bbe83, aba1620421c0a178 / 402730b4b7085a78) came from earlier releases
+# of those libraries, and the same code renders other plant_v1 frames under the releases of today.
 FIRST_WORLD_FRAMES = {
-    ("plant_v1", 0): ("42f83abbf81c7fe6", "6d6e1883a31bbe83"),
-    ("plant_v1", 1): ("aba1620421c0a178", "402730b4b7085a78"),
+    ("plant_v1", 0): ("ba1460cad781fb7e", "2551f84ee4e53251"),
+    ("plant_v1", 1): ("c8e9aa79cca52524", "c6028de4a5f6840c"),
     ("lab_v1", 0): ("c350c95be1aa80f3", "0cc479265e04be22"),
 }
 

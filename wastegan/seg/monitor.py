@@ -41,9 +41,11 @@ class SegmenterMonitor:
         self.sample_indices = sorted({int(i) for i in np.linspace(0, n - 1, min(n_samples, n))}) if n else []
 
     def restore(self, history: list[dict[str, Any]]) -> None:
-        """The lines of a resumed run: exactly the epochs its training state holds."""
+        """The lines of a resumed run: exactly the epochs its training state holds (a new run writes nothing
+        before its first epoch ends, so a start that fails leaves only the request's records)."""
         self.records = [dict(r) for r in history]
-        write_text(self.out / METRICS_NAME, "".join(json.dumps(r) + "\n" for r in self.records))
+        if self.records or (self.out / METRICS_NAME).exists():
+            write_text(self.out / METRICS_NAME, "".join(json.dumps(r) + "\n" for r in self.records))
 
     def record(self, entry: dict[str, Any]) -> None:
         self.records.append(dict(entry))
