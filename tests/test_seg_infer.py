@@ -160,3 +160,20 @@ def test_argmax_channels_matches_argmax_with_ties_to_the_lowest_id():
     labels = argmax_channels(logits)
     assert labels.dtype == torch.uint8
     assert torch.equal(labels.long(), logits.argmax(0)) and labels[0, 0] == 0 and labels[1, 1] == 2
+
+
+def test_half_precision_copy_is_half_the_bytes_and_predicts_the_same(ckpt, tmp_path):
+    from wastegan.seg.infer import write_half_precision_checkpoint
+
+    calibrated = _checkpoint(tmp_path / "full.pt", calibration={"temperature": 1.7, "fitted_on": "val"})
+    half = write_half_precision_checkpoint(calibrated, tmp_path / "half.pt")
+    assert half.stat().st_size < 0.6 * calibrated.stat().st_size
+    stored = torch.load(half, weights_only=True)
+    assert stored["weights_dtype"] == "float16" and stored["calibration"]["temperature"] == 1.7
+    assert all(v.dtype != torch.float32 for v in stored["state_dict"].values())
+    full, small = Segmenter.load(calibrated), Segmenter.load(half)
+    assert next(small.model.parameters()).dtype == torch.float32 and small.temperature == 1.7
+    rgb = np.random.default_rng(3).integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    (labels_a, logits_a), (labels_b, logits_b) = full.predict(rgb), small.predict(rgb)
+    assert np.abs(logits_a - logits_b).max() < 0.05 * (np.abs(logits_a).max() + 1e-6)
+    assert (labels_a == labels_b).mean() > 0.95

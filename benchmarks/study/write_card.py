@@ -1,5 +1,6 @@
-"""Ship segmenters as the demo's models: copy each checkpoint into models/segmenters/ and write its
-Markdown card (the commands that made it, data, seed, calibration, selection, metrics).
+"""Ship segmenters as the demo's models: copy each checkpoint into models/segmenters/ with float16 weights
+(``write_half_precision_checkpoint``: half the bytes, the same network) and write its Markdown card
+(the commands that made it, data, seed, calibration, selection, metrics).
 
     write_card.py --work WORK --out models/segmenters                       # the study's robot segmenters
     write_card.py --run no_aug=RUN --run wastegan_aug=RUN2 ... --test test=PLANT --test lab=LAB \
@@ -19,9 +20,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from wastegan.atomic import copy_file, write_text
+from wastegan.atomic import write_text
 from wastegan.classes import CLASS_NAMES
 from wastegan.data.stats import class_frequencies
+from wastegan.seg.infer import write_half_precision_checkpoint
 
 DEMO_NAMES = {"no_aug": "no_aug", "wastegan": "wastegan_aug", "semanticgan": "semanticgan_aug"}
 TEST_LABELS = {"test": "plant test", "lab": "lab test (domain shift)"}
@@ -103,7 +105,7 @@ def ship(work: Path, out: Path) -> list[Path]:
         if role is None:
             raise SystemExit(f"error: {work / 'selection.json'} has no '{role_name}' role")
         checkpoint = Path(role["checkpoint"])
-        copy_file(checkpoint, out / f"{demo_name}.pt")
+        write_half_precision_checkpoint(checkpoint, out / f"{demo_name}.pt")
         write_text(out / f"{demo_name}.md", card(demo_name, role, checkpoint.parent, study))
         written += [out / f"{demo_name}.pt", out / f"{demo_name}.md"]
         print(f"shipped {checkpoint} -> {out / demo_name}.pt (+ card)")
@@ -203,7 +205,7 @@ def ship_runs(runs: dict[str, Path], tests: dict[str, Path], out: Path) -> list[
     written = []
     for name, run in runs.items():
         card_text = run_card(name, run, tests)
-        copy_file(run / "best.pt", out / f"{name}.pt")
+        write_half_precision_checkpoint(run / "best.pt", out / f"{name}.pt")
         write_text(out / f"{name}.md", card_text)
         written += [out / f"{name}.pt", out / f"{name}.md"]
         print(f"shipped {run / 'best.pt'} -> {out / name}.pt (+ card)")

@@ -121,6 +121,18 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return ckpt
 
 
+def write_half_precision_checkpoint(source: str | os.PathLike, target: str | os.PathLike) -> Path:
+    """Copy a segmenter checkpoint with its floating-point weights stored as float16, half the bytes (for
+    shipping: a U-Net / ResNet-18 is 50 MB in float32). ``Segmenter.load`` computes in float32 as always; the
+    predictions change only by the rounding of the weights to float16 (11 significant bits)."""
+    from wastegan.atomic import torch_save
+
+    ckpt = read_checkpoint(source)
+    state = {k: v.half() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()}
+    torch_save(Path(target), {**ckpt, "state_dict": state, "weights_dtype": "float16"})
+    return Path(target)
+
+
 class Segmenter:
     """A trained segmentation network with its checkpoint's scale and normalisation (CPU by default)."""
 
@@ -152,7 +164,8 @@ class Segmenter:
         try:
             model = build_model(ckpt["arch"], ckpt["encoder"], ckpt["num_classes"],
                                 options=ckpt.get("model_options"))
-            model.load_state_dict(ckpt["state_dict"])
+            # float16 weights of a shipped file are widened on loading: the network computes in float32
+            model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
         except (RuntimeError, ValueError, KeyError) as err:
             raise CheckpointError(f"{path}: weights do not fit {ckpt['arch']}/{ckpt['encoder']}: {err}") from None
         seg = cls(model, ckpt, device)
