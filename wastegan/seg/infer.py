@@ -164,8 +164,8 @@ class Segmenter:
         try:
             model = build_model(ckpt["arch"], ckpt["encoder"], ckpt["num_classes"],
                                 options=ckpt.get("model_options"))
-            # float16 weights of a shipped file are widened on loading: the network computes in float32
-            model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
+            # float16 weights of a shipped file become float32: load_state_dict copies into the parameters' dtype
+            model.load_state_dict(ckpt["state_dict"])
         except (RuntimeError, ValueError, KeyError) as err:
             raise CheckpointError(f"{path}: weights do not fit {ckpt['arch']}/{ckpt['encoder']}: {err}") from None
         seg = cls(model, ckpt, device)

@@ -22,11 +22,21 @@ import numpy as np
 import torch
 
 from wastegan.atomic import save_figure, write_text
-from wastegan.classes import CLASS_NAMES, NUM_CLASSES
+from wastegan.classes import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES, colorize_mask
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "training.png"
 SAMPLES_NAME = "samples.png"
+
+
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (training runs have no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 class SegmenterMonitor:
@@ -56,11 +66,7 @@ class SegmenterMonitor:
     def plot(self) -> Path | None:
         if not self.records:
             return None
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        plt = _pyplot()
         epochs = [r["epoch"] for r in self.records]
         fig, axes = plt.subplots(1, 3, figsize=(15, 4))
         axes[0].plot(epochs, [r["loss"] for r in self.records])
@@ -85,18 +91,14 @@ class SegmenterMonitor:
         """Image / truth / prediction of the fixed validation frames under the current weights."""
         if not self.sample_indices:
             return None
-        import matplotlib
+        from matplotlib.patches import Patch
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from wastegan.classes import colorize_mask
         from wastegan.seg.infer import IMAGENET_MEAN, IMAGENET_STD, forward_padded, normalize
 
         was_training = model.training
         model.eval()
         device = next(model.parameters()).device
-        fig, axes = plt.subplots(3, len(self.sample_indices), figsize=(3.2 * len(self.sample_indices), 7.2),
+        fig, axes = _pyplot().subplots(3, len(self.sample_indices), figsize=(3.2 * len(self.sample_indices), 7.2),
                                  squeeze=False)
         for col, i in enumerate(self.sample_indices):
             item = self.val_set[i]
@@ -112,10 +114,6 @@ class SegmenterMonitor:
             axes[row, 0].text(-0.05, 0.5, label, transform=axes[row, 0].transAxes, rotation=90, ha="right",
                               va="center", fontsize=8)
         model.train(was_training)
-        from matplotlib.patches import Patch
-
-        from wastegan.classes import CLASS_COLORS
-
         fig.legend(handles=[Patch(color=np.asarray(CLASS_COLORS[c]) / 255.0, label=CLASS_NAMES[c])
                             for c in range(NUM_CLASSES)], loc="lower center", ncol=NUM_CLASSES, fontsize=8)
         fig.tight_layout(rect=(0, 0.04, 1, 1))
