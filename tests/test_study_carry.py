@@ -99,3 +99,33 @@ def test_robot_segmenters_travel_as_float16_copies(carry, tmp_path):
     image = np.random.default_rng(0).integers(0, 256, (32, 48, 3), dtype=np.uint8)
     full, half = Segmenter.load(cell).predict(image)[0], Segmenter.load(packed).predict(image)[0]
     assert (full == half).mean() > 0.99
+
+
+def test_a_lasting_work_folder_gets_the_float16_checkpoints_a_restored_one_has(carry, tmp_path):
+    """halve replaces the robot checkpoints by the float16 copies a pack carries (byte for byte, so trial
+    records naming them by content agree), keeps the KID feature network whole, and is idempotent."""
+    import torch
+
+    from wastegan.classes import CLASS_NAMES
+    from wastegan.seg.infer import make_checkpoint
+    from wastegan.seg.models import build_model
+
+    work = make_work(tmp_path)
+    torch.manual_seed(0)
+    model = build_model("Unet", "resnet18", 5, None)
+    cells = [work / f"sweep/cells/m/real/ratio_0/seed_{s}/best.pt" for s in (0, 1)]
+    for cell in cells:
+        cell.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(make_checkpoint(model.state_dict(), arch="Unet", encoder="resnet18", classes=CLASS_NAMES,
+                                   scale=32, crop=32, output_stride=32), cell)
+    feature_net = cells[0].read_bytes()
+    globs = ["sweep/cells/*/real/ratio_0/seed_*/best.pt"]
+    pack = tmp_path / "pack"
+    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS), globs)
+    carry.halve(work, globs, list(carry.DEFAULT_WEIGHTS))
+    assert cells[0].read_bytes() == feature_net  # carried whole, so kept whole
+    assert cells[1].read_bytes() == (pack / cells[1].relative_to(work)).read_bytes()
+    halved = cells[1].read_bytes()
+    carry.halve(work, globs, list(carry.DEFAULT_WEIGHTS))
+    assert cells[1].read_bytes() == halved
+    assert carry.main(["halve", "--work", str(work)]) == 2  # no glob given: an error, not a silent no-op

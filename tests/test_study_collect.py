@@ -81,6 +81,26 @@ def test_selection_uses_validation_and_only_fully_seeded_ratios(tmp_path, collec
     assert json.loads((work / "selection.json").read_text())["roles"]["wastegan"]["ratio"] == 1.0
 
 
+def test_selection_of_some_roles_needs_only_their_cells(tmp_path, collect):
+    """select --roles no_aug,oracle works while the GANs' cells are still training (none exist yet)."""
+    work = tmp_path / "work"
+    for c in uneven_cells():
+        if c["source"] != "real":
+            continue
+        folder = work / "sweep" / "cells" / "m" / c["source"] / f"ratio_{c['ratio']:g}" / f"seed_{c['seed']}"
+        folder.mkdir(parents=True)
+        (folder / "test.json").write_text(json.dumps(c))
+    (work / "study.json").write_text(json.dumps({"seeds": [0, 1, 2], "gans": ["wastegan"],
+                                                 "ratios": [0.0, 1.0]}))
+    with pytest.raises(SystemExit, match="no finished sweep cell"):
+        collect.select(work)
+    selection = collect.select(work, ["no_aug", "oracle"])
+    assert sorted(selection["roles"]) == ["no_aug", "oracle"]
+    assert [r["trial_name"] for r in selection["roles"]["no_aug"]["seeds"]] == ["no_aug_s0", "no_aug_s1", "no_aug_s2"]
+    with pytest.raises(SystemExit, match="--roles"):
+        collect.select(work, ["no_aug", "wastegan_r1"])
+
+
 def trial_rate(k: int, n: int) -> dict:
     return {"k": k, "n": n, "value": k / n, "low": 0.0, "high": 1.0}
 

@@ -4,6 +4,7 @@ unpack it into a fresh WORK, and check that the re-rendered data are the ones th
     python benchmarks/study/carry.py save    --work WORK --pack PACK [--weights GLOB ...] [--half-weights GLOB ...]
     python benchmarks/study/carry.py restore --pack PACK --work WORK
     python benchmarks/study/carry.py verify  --work WORK      # reproduce.sh runs it after the data stage
+    python benchmarks/study/carry.py halve   --work WORK --half-weights GLOB ... [--weights GLOB ...]
 
 A pack is a folder (small enough to commit) holding:
 
@@ -20,6 +21,11 @@ Left out, because they are re-made or not needed once a stage is finished: the r
 a frame; ``verify`` refuses a WORK whose re-rendered data differ from the manifest), the synthetic sets,
 training states (``checkpoint.pt``, ``last.pt``) and the other cells' checkpoints. An unfinished GAN loses
 its training state, so save when no GAN is halfway (or pass ``--weights 'gan/NAME/checkpoint.pt'``).
+
+``halve`` gives a WORK that lasted the checkpoints a restored one has: the files matching ``--half-weights``
+(except those matching ``--weights``, which a pack carries whole) are replaced by their float16 copies. Run
+it before robot trials in a WORK that was not restored, so their results (whose records name each
+segmenter's checkpoint by content) stay valid when the run moves on from its pack.
 
 ``restore`` copies the pack into WORK, which must be the run's own WORK path (its records name the data by
 it), without overwriting anything there; then the plain
@@ -69,6 +75,27 @@ def files_to_pack(work: Path, weights: list[str]) -> list[Path]:
     return sorted(set(small) | set(heavy))
 
 
+def half_weight_files(work: Path, half_weights: Sequence[str], whole: set[Path]) -> list[Path]:
+    """The checkpoints matching ``half_weights`` that travel as float16 copies (not those carried whole)."""
+    return sorted({p for pattern in half_weights for p in work.glob(pattern) if p.is_file()} - whole)
+
+
+def halve(work: Path, half_weights: Sequence[str], weights: Sequence[str]) -> None:
+    from wastegan.seg.infer import read_checkpoint, write_half_precision_checkpoint
+
+    if not half_weights:
+        raise ValueError("--half-weights: give at least one glob of checkpoints to store as float16")
+    whole = {p for pattern in weights for p in work.glob(pattern) if p.is_file()}
+    replaced = kept = 0
+    for f in half_weight_files(work, half_weights, whole):
+        if read_checkpoint(f).get("weights_dtype") == "float16":
+            kept += 1
+            continue
+        write_half_precision_checkpoint(f, f)  # an atomic replace: a kill leaves the float32 file
+        replaced += 1
+    print(f"stored {replaced} checkpoints as float16 in {work} ({kept} were already, {len(whole)} kept whole)")
+
+
 def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str] = ()) -> None:
     if not (work / "timings.jsonl").is_file():
         raise ValueError(f"--work {work}: no timings.jsonl, not a study work folder")
@@ -81,7 +108,7 @@ def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str]
     files = files_to_pack(work, weights)
     for f in files:
         copy_file(f, staging / f.relative_to(work))
-    halves = sorted({p for pattern in half_weights for p in work.glob(pattern) if p.is_file()} - set(files))
+    halves = half_weight_files(work, half_weights, set(files))
     if halves:
         from wastegan.seg.infer import write_half_precision_checkpoint
 
@@ -155,12 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, required=True)
     p = commands.add_parser("verify", help="check WORK's rendered data against its carried manifest")
     p.add_argument("--work", type=Path, required=True)
+    p = commands.add_parser("halve", help="store WORK's robot checkpoints as float16, as a restored run has them")
+    p.add_argument("--work", type=Path, required=True)
+    p.add_argument("--half-weights", action="append", default=[], help="glob under WORK (repeatable)")
+    p.add_argument("--weights", action="append", default=None,
+                   help=f"glob under WORK of checkpoints kept whole (repeatable; default {DEFAULT_WEIGHTS[0]})")
     args = parser.parse_args(argv)
     try:
         if args.command == "save":
             save(args.work, args.pack, args.weights or list(DEFAULT_WEIGHTS), args.half_weights)
         elif args.command == "restore":
             restore(args.pack, args.work)
+        elif args.command == "halve":
+            halve(args.work, args.half_weights, args.weights or list(DEFAULT_WEIGHTS))
         else:
             verify(args.work)
     except ValueError as err:

@@ -1,6 +1,6 @@
 """Collect the outputs of benchmarks/study/reproduce.sh into RESULTS.md, results.json and figures/.
 
-    collect_results.py select --work WORK              -> WORK/selection.json (segmenters for the robot trials)
+    collect_results.py select --work WORK [--roles R,..] -> WORK/selection.json (segmenters for the robot trials)
     collect_results.py report --work WORK --docs DOCS  -> DOCS/RESULTS.md, DOCS/results.json, DOCS/figures/
 
 Selection rule (fixed before any test number is looked at): for each of wasteGAN and semanticGAN, among
@@ -111,8 +111,19 @@ def seed_interval(values: list[float]) -> dict[str, Any]:
     return out
 
 
-def select(work: Path) -> dict[str, Any]:
-    """The robot-trial segmenters by the rule of the module docstring; writes WORK/selection.json."""
+ROLES = ("no_aug", "wastegan", "semanticgan", "oracle")
+
+
+def select(work: Path, roles_wanted: list[str] | None = None) -> dict[str, Any]:
+    """The robot-trial segmenters by the rule of the module docstring; writes WORK/selection.json.
+
+    ``roles_wanted`` (default: every role) limits the selection to those roles, so the trials of a role whose
+    cells are all finished (no-aug, the oracle) can run while the other sources' cells still train; a role
+    left out needs none of its cells."""
+    wanted = list(ROLES) if roles_wanted is None else roles_wanted
+    unknown = sorted(set(wanted) - set(ROLES))
+    if unknown or not wanted:
+        raise SystemExit(f"error: --roles: expected a comma list of {', '.join(ROLES)}, got {','.join(wanted)!r}")
     study = json.loads((work / "study.json").read_text())
     cells = load_cells(work / "sweep")
     seeds = study["seeds"]
@@ -129,10 +140,10 @@ def select(work: Path) -> dict[str, Any]:
         return {"source": source, "ratio": ratio, "trial_name": runs[0]["trial_name"],
                 "checkpoint": runs[0]["checkpoint"], "seeds": runs, **extra}
 
-    roles: dict[str, Any] = {"no_aug": role(REAL_ONLY, 0.0, "no_aug")}
+    roles: dict[str, Any] = {"no_aug": role(REAL_ONLY, 0.0, "no_aug")} if "no_aug" in wanted else {}
     candidates = {}
     for source in ("wastegan", "semanticgan"):
-        if source not in study["gans"]:
+        if source not in study["gans"] or source not in wanted:
             continue
         table = {r: v for r in study["ratios"] if r > 0 for v in [seed_values(cells, source, r, val_miou)] if v}
         if not table:
@@ -144,8 +155,9 @@ def select(work: Path) -> dict[str, Any]:
         candidates[source] = {f"{r:g}": {"val_miou_mean": float(np.mean(list(v.values()))), "n_seeds": len(v),
                                          "competes": r in means} for r, v in table.items()}
         roles[source] = role(source, best, f"{source}_r{best:g}", val_miou_mean=means[best])
-    roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle",
-                       "seeds": [{"seed": None, "trial_name": "oracle", "checkpoint": "oracle"}]}
+    if "oracle" in wanted:
+        roles["oracle"] = {"source": None, "ratio": None, "trial_name": "oracle", "checkpoint": "oracle",
+                           "seeds": [{"seed": None, "trial_name": "oracle", "checkpoint": "oracle"}]}
     selection = {"rule": "per source, among the ratios > 0 run at the most seeds, the one with the highest mean "
                          "validation mIoU over seeds (ties: the smaller ratio); that ratio's checkpoint of every "
                          "seed goes on the robot, the first seed's being the one tuned and shipped; no-aug = the "
@@ -877,13 +889,14 @@ def main() -> None:
     sub = parser.add_subparsers(dest="command", required=True)
     p_select = sub.add_parser("select", help="pick the robot-trial segmenters by validation mIoU")
     p_select.add_argument("--work", type=Path, required=True)
+    p_select.add_argument("--roles", help=f"comma list of the roles to select (default: all of {','.join(ROLES)})")
     p_report = sub.add_parser("report", help="write RESULTS.md, results.json and figures/")
     p_report.add_argument("--work", type=Path, required=True)
     p_report.add_argument("--docs", type=Path, required=True, help="folder for RESULTS.md (the repo's docs/ for "
                                                                     "the real run)")
     args = parser.parse_args()
     if args.command == "select":
-        select(args.work)
+        select(args.work, args.roles.split(",") if args.roles is not None else None)
     else:
         report(args.work, args.docs)
 

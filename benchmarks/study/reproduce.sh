@@ -106,6 +106,10 @@ else : "${TUNE_TRIALS:=12}" "${TUNE_RUNS:=12}" "${TUNE_PAPER_ONLY:=10}"; fi
 if [ "$SCALE" = quick ] || [ "$SCALE" = gpu ]; then : "${SHIP:=}"; else : "${SHIP:=models/segmenters}"; fi
 : "${SHIP_GANS:=${SHIP:+models/gans}}"
 : "${UNTIL:=report}"                          # gans / sweep: stop after that stage (split a run across jobs)
+# Robot trials of some roles only (space-separated: no_aug wastegan semanticgan oracle), while other jobs
+# still train the rest: trains no sweep cell, runs those roles' trials, tuning and tuned trials, then stops
+# before the report. The trial folders resume and merge, so the final plain run adds only the missing roles.
+: "${TRIAL_ROLES:=}"
 export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
 
 PLANT=$WORK/data/plant
@@ -278,14 +282,16 @@ kid real_train --synthetic "$PLANT" --synthetic-split train --scale "$SEG_SCALE"
 for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan" --pair-consistency; done
 
 # --- 5b. the full sweep -----------------------------------------------------------------------------
-for group in $SWEEP_PLAN; do
-  IFS=: read -r g_sources g_ratios g_seeds <<< "$group"
-  stage "sweep_$g_sources" sweep "$g_sources" "$g_ratios" "$g_seeds"
-done
+if [ -z "$TRIAL_ROLES" ]; then  # (a TRIAL_ROLES job leaves the cells to the jobs that train them)
+  for group in $SWEEP_PLAN; do
+    IFS=: read -r g_sources g_ratios g_seeds <<< "$group"
+    stage "sweep_$g_sources" sweep "$g_sources" "$g_ratios" "$g_seeds"
+  done
+fi
 [ "$UNTIL" = sweep ] && exit 0
 
 # --- 6. selection by validation mIoU; 7. robot trials ------------------------------------------------
-$PY benchmarks/study/collect_results.py select --work "$WORK"
+$PY benchmarks/study/collect_results.py select --work "$WORK" ${TRIAL_ROLES:+--roles "${TRIAL_ROLES// /,}"}
 # Every role's segmenters, one per seed ("ROLE NAME=CHECKPOINT"; the oracle once), on the same scenes.
 mapfile -t segmenters < <($PY -c "
 import json
@@ -318,6 +324,8 @@ if [ ${#tuned_args[@]} -gt 0 ]; then
   stage trials_tuned $WG sim trials "${tuned_args[@]}" --runs "$RUNS" --paper-only-runs "$PAPER_ONLY_RUNS" \
       --workers "$WORKERS" --seed "$SEED" --time-budget "$TRIAL_BUDGET" --out "$WORK/trials_tuned"
 fi
+
+if [ -n "$TRIAL_ROLES" ]; then echo "robot trials of $TRIAL_ROLES done; the report waits for every role" >&2; exit 0; fi
 
 # --- 8. the report ----------------------------------------------------------------------------------
 $PY benchmarks/study/collect_results.py report --work "$WORK" --docs "$DOCS"
