@@ -278,3 +278,38 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
     assert f"| A_C, wastegan − no_aug | tuned operating point | +1.0 pp ({note}) | +20.0 [" in section
     assert "| A_G, semanticgan − no_aug | default operating point | -11.0 pp | n/a | 0 | not measured |" in section
     assert sum(line.startswith("| ") for line in section.splitlines()) == 1 + len(rows)  # the header, then the rows
+
+
+def test_gan_section_shows_the_pairs_used_their_weights_curves_and_pair_consistency(tmp_path, collect):
+    """Each GAN's row carries its KID and pair consistency; its figures are the pairs the segmenters trained
+    on (zoomed for small patches), its training curves and its last sample grid."""
+    import numpy as np
+    from PIL import Image
+
+    work, figures = tmp_path / "work", tmp_path / "figures"
+    synthetic = work / "synthetic" / "semanticgan"
+    for sub in ("train/data", "train/sem_seg"):
+        (synthetic / sub).mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        Image.fromarray(rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)).save(synthetic / f"train/data/{i:06d}.png")
+        Image.fromarray(rng.integers(0, 5, (16, 16), dtype=np.uint8)).save(synthetic / f"train/sem_seg/{i:06d}.png")
+    (synthetic / "meta.json").write_text(json.dumps({"generation": {"generator": "raw"}}))
+    run = work / "gan" / "semanticgan"
+    (run / "samples").mkdir(parents=True)
+    Image.new("RGB", (8, 8)).save(run / "samples" / "step_000040.png")
+    Image.new("RGB", (8, 8)).save(run / "training.png")
+    (run / "summary.json").write_text(json.dumps({"steps": 40, "seconds_per_step": 0.5, "train_seconds": 20.0}))
+    (work / "quality").mkdir()
+    (work / "quality" / "semanticgan.json").write_text(json.dumps({
+        "kid": 0.03, "kid_std": 0.01, "pair_consistency": {"pair_consistency_miou": 0.22, "real_patch_miou": 0.57},
+        "features": {"network": "encoder"}, "scale": 16, "crop": 16, "n_subsets": 10, "subset_size": 3,
+        "definition": "KID"}))
+    section = collect.gan_section(work, {"gans": ["semanticgan"]}, {}, figures)
+    row = section["rows"][0]
+    assert (row["pair_consistency"], row["real_patch_miou"], row["pairs_generator"]) == (0.22, 0.57, "raw")
+    assert row["sample_grid_step"] == 40 and row["training_curves"] == "figures/gan_semanticgan_training.png"
+    grid = np.asarray(Image.open(figures / "gan_semanticgan_pairs.png"))
+    zoom = 1024 // (3 * 16)
+    assert grid.shape == (2 * 16 * zoom, 3 * 16 * zoom, 3)  # three pairs in a row, each image above its mask
+    assert (figures / "gan_semanticgan_training.png").is_file()

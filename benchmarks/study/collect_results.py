@@ -27,9 +27,9 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from drake_systems.trials.metrics import wilson_rate
-from wastegan.atomic import copy_file, write_json, write_text
+from wastegan.atomic import copy_file, write_json, write_png, write_text
 from wastegan.classes import CLASS_NAMES
-from wastegan.data.layout import DatasetError, list_frames
+from wastegan.data.layout import DatasetError, list_frames, read_image, read_json_object, read_mask
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
 from wastegan.seg.sweep import PRIMARY_TEST, REAL_ONLY, aggregate, plot_miou_vs_ratio
 
@@ -252,6 +252,23 @@ def data_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
             "figure": figure}
 
 
+def pairs_grid(synthetic: Path, figures: Path, name: str, n: int = 16) -> str | None:
+    """A grid of the first ``n`` pairs of a synthetic set, the pairs the segmenters trained on (images above
+    their masks), as figures/name; None when the set is absent."""
+    from wastegan.gan.sampling import sample_grid
+
+    try:
+        frames = list_frames(synthetic, "train")[:n]
+    except DatasetError:
+        return None
+    images = np.stack([read_image(f.image) for f in frames])
+    masks = np.stack([read_mask(f.mask) for f in frames])
+    grid = sample_grid(images, masks)
+    zoom = max(1, 1024 // grid.shape[1])  # small patches (64² at the cpu scale) shown at a readable size
+    write_png(figures / name, grid.repeat(zoom, axis=0).repeat(zoom, axis=1))
+    return f"figures/{name}"
+
+
 def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path) -> dict[str, Any]:
     rows = []
     reference = read_json(work / "quality" / "real_train.json")
@@ -270,6 +287,11 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
             "perceptual_backbone": summary.get("perceptual_backbone"),
             "sample_grid": copy_figure(grids[-1], figures, f"gan_{gan}_samples.png") if grids else None,
             "sample_grid_step": int(grids[-1].stem.split("_")[1]) if grids else None,
+            "pair_consistency": (quality.get("pair_consistency") or {}).get("pair_consistency_miou"),
+            "real_patch_miou": (quality.get("pair_consistency") or {}).get("real_patch_miou"),
+            "pairs_grid": pairs_grid(work / "synthetic" / gan, figures, f"gan_{gan}_pairs.png"),
+            "pairs_generator": pairs_generator(work / "synthetic" / gan),
+            "training_curves": copy_figure(run / "training.png", figures, f"gan_{gan}_training.png"),
         })
     features = None
     for gan in [*study["gans"], "real_train"]:
@@ -280,6 +302,12 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
             break
     return {"rows": rows, "reference_kid": None if not reference else
             {"kid": reference["kid"], "kid_std": reference["kid_std"]}, "features": features}
+
+
+def pairs_generator(synthetic: Path) -> str | None:
+    """Which weights a synthetic set was drawn from ('ema' or 'raw', its meta.json), None when unknown."""
+    meta = synthetic / "meta.json"
+    return read_json_object(meta, "synthetic set").get("generation", {}).get("generator") if meta.is_file() else None
 
 
 def segmentation_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
@@ -777,23 +805,38 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
                   f"{feat['network']} ({feat['layer']}, "
                   f"d = {feat['feature_dim']}), trained on the real plant frames only — not Inception, so values "
                   f"are comparable within this study only.", ""]
-    lines += ["| GAN | steps | s/step | training wall time | KID ×10³ | L_p backbone | samples |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["| GAN | steps | s/step | training wall time | KID ×10³ | pair consistency mIoU | L_p backbone | "
+              "pairs drawn from |", "|---|---|---|---|---|---|---|---|"]
     for r in gans["rows"]:
         kid = "n/a" if r["kid"] is None else f"{1000 * r['kid']:.2f} ± {1000 * r['kid_std']:.2f}"
         sps = "n/a" if r["seconds_per_step"] is None else f"{r['seconds_per_step']:.2f}"
-        grid = f"![{r['gan']}]({r['sample_grid']})" if r["sample_grid"] else "n/a"
-        lines.append(f"| {r['gan']} | {r['steps']} | {sps} | {fmt_seconds(r['train_seconds'])} | {kid} | "
-                     f"{r['perceptual_backbone']} | {grid} |")
+        pc = "n/a" if r["pair_consistency"] is None else f"{r['pair_consistency']:.3f}"
+        weights = {"ema": "EMA generator", "raw": "training weights"}.get(r["pairs_generator"], "n/a")
+        lines.append(f"| {r['gan']} | {r['steps']} | {sps} | {fmt_seconds(r['train_seconds'])} | {kid} | {pc} | "
+                     f"{r['perceptual_backbone']} | {weights} |")
     ref = gans["reference_kid"]
     if ref:
+        real_pc = next((r["real_patch_miou"] for r in gans["rows"] if r["real_patch_miou"] is not None), None)
         lines.append(f"| *real train frames (reference)* | — | — | — | {1000 * ref['kid']:.2f} ± "
-                     f"{1000 * ref['kid_std']:.2f} | — | — |")
+                     f"{1000 * ref['kid_std']:.2f} | {'—' if real_pc is None else f'{real_pc:.3f}'} | — | — |")
+    lines += ["", "Pair consistency: the mIoU between a GAN's masks and the labels the KID feature network (the "
+              "real-only segmenter) gives its images; on the reference row, that segmenter's mIoU on real "
+              "plant-test patches of the same size, the value a perfectly consistent GAN would approach."]
     if any(r["train_seconds"] is None or r["seconds_per_step"] is None for r in gans["rows"]):
         lines += ["", "n/a in the time columns: that GAN's checkpoint was already trained when this study ran "
                   "(its `gan train` resumed a finished run), so no training time was measured here."]
-    lines += ["", "Sample grids: images on top, their generated masks (class colours) below, from the EMA "
-              "generator at the last step.", "", "## Segmentation: mIoU versus synthetic ratio", ""]
+    for r in gans["rows"]:
+        shown = [f"![{r['gan']} pairs]({r['pairs_grid']})" if r["pairs_grid"] else None,
+                 f"![{r['gan']} training curves]({r['training_curves']})" if r["training_curves"] else None,
+                 f"![{r['gan']} samples at step {r['sample_grid_step']}]({r['sample_grid']})" if r["sample_grid"]
+                 else None]
+        if any(shown):
+            lines += ["", f"### {r['gan']}", "", *[x for x in shown if x]]
+    lines += ["", "Per GAN: the first 16 pairs the segmenters trained on (images on top, masks in class colours "
+              "below); the training curves from its metrics.jsonl (losses, discriminator outputs, "
+              "the EMA generator's argmax class shares against the real ones, its KID on held-out real patches, "
+              "mask confidence); the EMA generator's sample grid at its last step.", "",
+              "## Segmentation: mIoU versus synthetic ratio", ""]
     lines += [f"{seg['n_cells']} cells (one segmenter each, trained from scratch), "
               f"{fmt_seconds(seg['train_seconds'])} of training in total. mIoU over the 5 classes, mean ± sample "
               "std over seeds; Δ vs the real-only cell.", ""]
