@@ -71,13 +71,18 @@ def files_to_pack(work: Path, weights: list[str]) -> list[Path]:
              and p.relative_to(work).parts[0] not in SKIP_FOLDERS]
     # reproduce.sh exports a GAN's sampler file once its training has finished
     heavy = list((work / "gan").glob("*/sampler.pt"))
-    heavy += [p for pattern in weights for p in work.glob(pattern) if p.is_file()]
+    heavy += matching(work, weights)
     return sorted(set(small) | set(heavy))
+
+
+def matching(work: Path, patterns: Sequence[str]) -> set[Path]:
+    """The files under ``work`` matching any of the glob ``patterns``."""
+    return {p for pattern in patterns for p in work.glob(pattern) if p.is_file()}
 
 
 def half_weight_files(work: Path, half_weights: Sequence[str], whole: set[Path]) -> list[Path]:
     """The checkpoints matching ``half_weights`` that travel as float16 copies (not those carried whole)."""
-    return sorted({p for pattern in half_weights for p in work.glob(pattern) if p.is_file()} - whole)
+    return sorted(matching(work, half_weights) - whole)
 
 
 def halve(work: Path, half_weights: Sequence[str], weights: Sequence[str]) -> None:
@@ -85,7 +90,7 @@ def halve(work: Path, half_weights: Sequence[str], weights: Sequence[str]) -> No
 
     if not half_weights:
         raise ValueError("--half-weights: give at least one glob of checkpoints to store as float16")
-    whole = {p for pattern in weights for p in work.glob(pattern) if p.is_file()}
+    whole = matching(work, weights)
     replaced = kept = 0
     for f in half_weight_files(work, half_weights, whole):
         if read_checkpoint(f).get("weights_dtype") == "float16":

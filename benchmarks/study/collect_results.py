@@ -29,7 +29,7 @@ from scipy import stats as scipy_stats
 from drake_systems.trials.metrics import wilson_rate
 from wastegan.atomic import copy_file, write_json, write_png, write_text
 from wastegan.classes import CLASS_NAMES
-from wastegan.data.layout import DatasetError, list_frames, read_image, read_json_object, read_mask
+from wastegan.data.layout import DatasetError, list_frames, read_image, read_mask
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
 from wastegan.seg.sweep import PRIMARY_TEST, REAL_ONLY, aggregate, plot_miou_vs_ratio
 
@@ -276,6 +276,7 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
         run = work / "gan" / gan
         summary = read_json(run / "summary.json") or {}
         quality = read_json(work / "quality" / f"{gan}.json") or {}
+        consistency = quality.get("pair_consistency") or {}
         grids = sorted((run / "samples").glob("step_*.png"))
         rows.append({
             "gan": gan, "steps": summary.get("steps"), "seconds_per_step": summary.get("seconds_per_step"),
@@ -287,8 +288,8 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
             "perceptual_backbone": summary.get("perceptual_backbone"),
             "sample_grid": copy_figure(grids[-1], figures, f"gan_{gan}_samples.png") if grids else None,
             "sample_grid_step": int(grids[-1].stem.split("_")[1]) if grids else None,
-            "pair_consistency": (quality.get("pair_consistency") or {}).get("pair_consistency_miou"),
-            "real_patch_miou": (quality.get("pair_consistency") or {}).get("real_patch_miou"),
+            "pair_consistency": consistency.get("pair_consistency_miou"),
+            "real_patch_miou": consistency.get("real_patch_miou"),
             "pairs_grid": pairs_grid(work / "synthetic" / gan, figures, f"gan_{gan}_pairs.png"),
             "pairs_generator": pairs_generator(work / "synthetic" / gan),
             "training_curves": copy_figure(run / "training.png", figures, f"gan_{gan}_training.png"),
@@ -306,8 +307,7 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
 
 def pairs_generator(synthetic: Path) -> str | None:
     """Which weights a synthetic set was drawn from ('ema' or 'raw', its meta.json), None when unknown."""
-    meta = synthetic / "meta.json"
-    return read_json_object(meta, "synthetic set").get("generation", {}).get("generator") if meta.is_file() else None
+    return (read_json(synthetic / "meta.json") or {}).get("generation", {}).get("generator")
 
 
 def segmentation_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
