@@ -129,3 +129,31 @@ def test_a_lasting_work_folder_gets_the_float16_checkpoints_a_restored_one_has(c
     carry.halve(work, globs, list(carry.DEFAULT_WEIGHTS))
     assert cells[1].read_bytes() == halved
     assert carry.main(["halve", "--work", str(work)]) == 2  # no glob given: an error, not a silent no-op
+
+
+def test_a_split_no_stage_needs_may_stay_unrendered_and_keeps_its_digest(carry, tmp_path):
+    """verify --not-rendered accepts that split's absence (never a different copy of it), and the next save keeps
+    the digest it was made with, so a later machine that does render it is still checked against it."""
+    work = make_work(tmp_path)
+    (work / "data/plant_unlabeled/train/data/000000.png").parent.mkdir(parents=True)
+    (work / "data/plant_unlabeled/train/data/000000.png").write_text("unlabelled frame")
+    pack = tmp_path / "pack"
+    carry.save(work, pack, [])
+    fresh = tmp_path / "fresh"
+    carry.restore(pack, fresh)
+    for name in ("data/plant/train/data/000000.png", "data/plant/train/sem_seg/000000.png"):
+        (fresh / name).parent.mkdir(parents=True, exist_ok=True)
+        (fresh / name).write_text((work / name).read_text())
+    with pytest.raises(ValueError, match="data/plant_unlabeled/train"):
+        carry.verify(fresh)
+    carry.verify(fresh, ["data/plant_unlabeled/train"])
+
+    carry.save(fresh, pack, [])  # the unrendered split keeps its carried digest
+    expected = json.loads((tmp_path / "pack" / carry.MANIFEST).read_text())
+    assert expected == carry.data_manifest(work)
+
+    other = fresh / "data/plant_unlabeled/train/data/000000.png"
+    other.parent.mkdir(parents=True)
+    other.write_text("another unlabelled frame")
+    with pytest.raises(ValueError, match="differ"):  # rendered after all: it must match
+        carry.verify(fresh, ["data/plant_unlabeled/train"])

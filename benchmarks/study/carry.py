@@ -3,7 +3,7 @@ unpack it into a fresh WORK, and check that the re-rendered data are the ones th
 
     python benchmarks/study/carry.py save    --work WORK --pack PACK [--weights GLOB ...] [--half-weights GLOB ...]
     python benchmarks/study/carry.py restore --pack PACK --work WORK
-    python benchmarks/study/carry.py verify  --work WORK      # reproduce.sh runs it after the data stage
+    python benchmarks/study/carry.py verify  --work WORK [--not-rendered SPLIT ...]   # reproduce.sh runs it after the data stage
     python benchmarks/study/carry.py halve   --work WORK --half-weights GLOB ... [--weights GLOB ...]
 
 A pack is a folder (small enough to commit) holding:
@@ -107,6 +107,10 @@ def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str]
     manifest = data_manifest(work)
     if not manifest:
         raise ValueError(f"--work {work}: no rendered data under data/ to record")
+    # a split this machine did not render (verify --not-rendered) keeps the digest the results were made on
+    if (work / MANIFEST).is_file():
+        carried = json.loads((work / MANIFEST).read_text())
+        manifest = {**{split: v for split, v in carried.items() if split not in manifest}, **manifest}
     staging = pack.with_name(pack.name + ".partial")
     if staging.exists():
         shutil.rmtree(staging)
@@ -157,19 +161,24 @@ def restore(pack: Path, work: Path) -> None:
     print(f"restored {copied} files into {work} ({kept} already there, kept)")
 
 
-def verify(work: Path) -> None:
+def verify(work: Path, not_rendered: Sequence[str] = ()) -> None:
+    """Refuse a WORK whose rendered splits differ from the carried manifest. A split named in ``not_rendered``
+    (one no stage left to run reads, e.g. the unlabelled frames of a GAN that has finished) may be absent;
+    if it is there, it must match too."""
     expected_path = work / MANIFEST
     if not expected_path.is_file():
         return  # not a carried run: nothing to compare with
     expected = json.loads(expected_path.read_text())
     actual = data_manifest(work)
+    skipped = [split for split in expected if split in not_rendered and split not in actual]
     differ = [f"{split} ({want['files']} files expected, {actual.get(split, {}).get('files', 0)} found)"
-              for split, want in expected.items() if actual.get(split) != want]
+              for split, want in expected.items() if actual.get(split) != want and split not in skipped]
     if differ:
         raise ValueError(f"{work}: the rendered data differ from the ones the carried results were made on: "
                          f"{', '.join(differ)}. Render with the code of the run that wrote {expected_path}, "
                          f"or start a fresh WORK")
-    print(f"data of {len(expected)} splits match {expected_path}")
+    print(f"data of {len(expected) - len(skipped)} splits match {expected_path}"
+          + (f" ({', '.join(skipped)}: not rendered, no stage left needs it)" if skipped else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -187,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, required=True)
     p = commands.add_parser("verify", help="check WORK's rendered data against its carried manifest")
     p.add_argument("--work", type=Path, required=True)
+    p.add_argument("--not-rendered", action="append", default=[], metavar="SPLIT",
+                   help="a split (e.g. data/plant_unlabeled/train) that may be absent: no stage left reads it")
     p = commands.add_parser("halve", help="store WORK's robot checkpoints as float16, as a restored run has them")
     p.add_argument("--work", type=Path, required=True)
     p.add_argument("--half-weights", action="append", default=[], help="glob under WORK (repeatable)")
@@ -201,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "halve":
             halve(args.work, args.half_weights, args.weights or list(DEFAULT_WEIGHTS))
         else:
-            verify(args.work)
+            verify(args.work, args.not_rendered)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

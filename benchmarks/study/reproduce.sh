@@ -178,10 +178,22 @@ render_plant() {  # the labeled plant splits (one dataset root: one render at a 
   stage render_plant_val $WG data render --domain plant --split val --n "$N_VAL" --seed "$SEED" --out "$PLANT"
   stage render_plant_test $WG data render --domain plant --split test --n "$N_TEST" --seed "$SEED" --out "$PLANT"
 }
+# The unlabelled plant frames feed semanticGAN's training only: once it has finished (a run carried from
+# another machine), they are not rendered again (about a quarter of the data stage).
+gan_steps_done() {  # NAME: the training steps that GAN's finished run recorded (0: none)
+  $PY -c "import json,pathlib; p=pathlib.Path('$WORK/gan/$1/summary.json'); \
+print(json.loads(p.read_text())['steps'] if p.is_file() else 0)"
+}
+NEED_UNLABELED=0
+for gan in $GANS; do
+  if [ "$gan" = semanticgan ] && [ "$(gan_steps_done "$gan")" -lt "$GAN_STEPS" ]; then NEED_UNLABELED=1; fi
+done
 render_others() {  # lab test and the unlabelled plant frames (two other roots)
   stage render_lab_test $WG data render --domain lab --split test --n "$N_LAB" --seed "$SEED" --out "$LAB"
-  stage render_plant_unlabeled $WG data render --domain plant --split train --n "$N_UNLABELED" --seed "$((SEED + 7))" \
-      --out "$WORK/data/plant_unlabeled"
+  if [ "$NEED_UNLABELED" = 1 ]; then
+    stage render_plant_unlabeled $WG data render --domain plant --split train --n "$N_UNLABELED" --seed "$((SEED + 7))" \
+        --out "$WORK/data/plant_unlabeled"
+  fi
 }
 if [ "$RENDER_JOBS" -gt 1 ]; then  # the two groups side by side: about half the wall time on two cores
   render_plant & plant_job=$!
@@ -192,7 +204,8 @@ else
 fi
 $WG data check "$PLANT"
 $WG data check "$LAB"
-$PY benchmarks/study/carry.py verify --work "$WORK"  # a run carried from another machine: the same frames?
+not_rendered=(); [ "$NEED_UNLABELED" = 1 ] || not_rendered=(--not-rendered data/plant_unlabeled/train)
+$PY benchmarks/study/carry.py verify --work "$WORK" "${not_rendered[@]}"  # a run carried from another machine: the same frames?
 
 # --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
 SEG_YAML=$WORK/presets/segmenter.yaml
@@ -248,8 +261,7 @@ save_yaml(load_preset(sys.argv[1] + "$GAN_SUFFIX", {"model": {"resolution": $CRO
                                                     "train": train}), sys.argv[2])
 EOF
   run=$WORK/gan/$gan
-  done_steps=$($PY -c "import json,pathlib; p=pathlib.Path('$run/summary.json'); \
-print(json.loads(p.read_text())['steps'] if p.is_file() else 0)")
+  done_steps=$(gan_steps_done "$gan")
   unlabeled=""; [ "$gan" = semanticgan ] && unlabeled="--unlabeled $WORK/data/plant_unlabeled"
   if [ "$GPUS" -gt 1 ]; then  # trained below, all at once as Ray tasks
     printf '  - {out: "%s", data: "%s", steps: %s, preset: "%s", seed: %s, kid_features: "%s"%s}\n' "$run" "$PLANT" \
