@@ -1,0 +1,22 @@
+cup_radius_m: 0.01929218581492778
+score_type: softmax
+threshold: 0.9940687085711191
+min_area_px: 13
+top_k: 1
+classes:
+- 1
+- 2
+- 3
+- 4
+normal_window: 15
+min_valid_depth_share: 0.25
+method: fast
+thinning_kernel: square
+nominal_depth_m: 1.0
+fallback_radius_px: 8.0
+approach_offset_m: 0.09689932899113987
+descend_offset_m: 0.005326028371165783
+choice: erosion
+seal_candidates: 40
+max_approach_tilt_deg: 40.0
+seal_min_valid_share: 0.6
