@@ -55,6 +55,24 @@ def test_paired_gain_one_seed_has_no_interval(collect):
     assert "cannot be told" in collect.describe_gain(g, "x", 5.8)
 
 
+def test_chosen_gain_pairs_each_source_at_its_own_ratio(collect):
+    cells = uneven_cells()
+    cells += [cell("semanticgan", 2.5, s, 0.30) for s in range(3)]
+    g = collect.chosen_gain(cells, "wastegan", 1.0, "semanticgan", 2.5, "test")
+    # wastegan ratio 1 is base + 0.02 with bases 0.30, 0.32, 0.31; semanticgan 2.5 is 0.30 for every seed
+    assert g["per_seed_points"] == pytest.approx([2.0, 4.0, 3.0])
+    assert (g["ratio_a"], g["ratio_b"], g["ratios"]) == (1.0, 2.5, [1.0, 2.5])
+    assert "at the ratios chosen on validation: wastegan 1, semanticgan 2.5" in collect.describe_gain(g, "x", 2.2)
+    assert collect.chosen_gain(cells, "wastegan", 10.0, "real", 0.0, "test") is None
+
+
+def test_chosen_ratios_come_from_the_selection(collect):
+    selection = {"roles": {"no_aug": {"source": "real", "ratio": 0.0}, "wastegan": {"source": "wastegan", "ratio": 2.5},
+                           "oracle": {"source": None, "ratio": None}}}
+    assert collect.chosen_ratios(selection) == {"real": 0.0, "wastegan": 2.5}
+    assert collect.chosen_ratios(None) == {"real": 0.0}
+
+
 def test_selection_uses_validation_and_only_fully_seeded_ratios(tmp_path, collect):
     work = tmp_path / "work"
     cells = uneven_cells()
@@ -228,7 +246,7 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
              "tuning": {"fpr_limit": 0.1, "seed": 1000, "trials": 2, "runs_per_trial": 4, "paper_only_runs": 2}}
     (work / "study.json").write_text(json.dumps(study))
     selection = {**seeded_selection(), "rule": "by validation mIoU"}
-    selection["roles"]["wastegan"].update(ratio=1.0, val_miou_mean=0.5)
+    selection["roles"]["wastegan"].update(source="wastegan", ratio=1.0, val_miou_mean=0.5)
     (work / "selection.json").write_text(json.dumps(selection))
     # robot trials of no_aug and wasteGAN only (semanticGAN's role never ran), at both operating points
     for folder, suffix in (("trials", ""), ("trials_tuned", "_tuned")):
@@ -239,12 +257,16 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
     rows = json.loads((docs / "results.json").read_text())["paper_vs_ours"]
     assert rows == result["paper_vs_ours"]
     by = {(r["figure"], r["where"]): r for r in rows}
-    assert len(by) == len(rows) == 2 + 2 * 9  # two mIoU gains, Table I's 3 pairs × 3 rates at two operating points
+    # two mIoU gains, averaged over ratios and at the chosen ratios; Table I's 3 pairs × 3 rates at two points
+    assert len(by) == len(rows) == 2 * 2 + 2 * 9
 
-    gain = by[("mIoU gain, wastegan − real", "plant test")]
+    gain = by[("mIoU gain, wastegan − real", "plant test, mean over ratios")]
     assert (gain["paper"], gain["n_seeds"], gain["verdict"]) == (5.8, 3, "same direction, smaller")
     assert gain["mean"] == pytest.approx(3.0) and gain["ci95"] == pytest.approx([3.0, 3.0])
-    one_seed = by[("mIoU gain, wastegan − semanticgan", "plant test")]
+    chosen = by[("mIoU gain, wastegan − real", "plant test, ratios chosen on validation")]
+    assert chosen["mean"] == pytest.approx(2.0) and chosen["n_seeds"] == 3  # ratio 1 only: base + 0.02 per seed
+    assert chosen["verdict"] == "same direction, smaller"
+    one_seed = by[("mIoU gain, wastegan − semanticgan", "plant test, mean over ratios")]
     assert (one_seed["n_seeds"], one_seed["ci95"]) == (1, None)
     assert one_seed["verdict"] == "not measured (one seed, no interval)"
 
@@ -268,9 +290,9 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
 
     text = (docs / "RESULTS.md").read_text()
     section = text.split("## The paper's figures beside ours", 1)[1].split("\n## ", 1)[0]
-    assert "| mIoU gain, wastegan − real | plant test | +5.8 mIoU points | +3.0 [+3.0, +3.0] | 3 | " \
+    assert "| mIoU gain, wastegan − real | plant test, mean over ratios | +5.8 mIoU points | +3.0 [+3.0, +3.0] | 3 | " \
            "same direction, smaller |" in section
-    assert "| mIoU gain, wastegan − semanticgan | plant test | +2.2 mIoU points | " in section
+    assert "| mIoU gain, wastegan − semanticgan | plant test, mean over ratios | +2.2 mIoU points | " in section
     assert "| 1 | not measured (one seed, no interval) |" in section
     assert "| FPR, wastegan − no_aug | default operating point | -10.0 pp | -40.0 [-40.0, -40.0] | 3 | " \
            "same direction, larger |" in section

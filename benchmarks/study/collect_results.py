@@ -41,6 +41,8 @@ PAPER_TABLE_I = {"no_aug": {"a_c": 0.44, "a_g": 0.29, "fpr": 0.3},
                  "wastegan": {"a_c": 0.45, "a_g": 0.35, "fpr": 0.2}}
 PAPER_MIOU_GAINS = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL,  # (A, B) of paired_gain -> the paper's A − B
                     ("wastegan", "semanticgan"): PAPER_MIOU_GAIN_VS_SEMANTICGAN}
+# The comparisons made between the robot's segmenters too, each source at its validation-chosen ratio.
+PAPER_MIOU_PAIRS = (("wastegan", REAL_ONLY), ("semanticgan", REAL_ONLY), ("wastegan", "semanticgan"))
 ROLE_LABELS = {"no_aug": "no augmentation", "wastegan": "wasteGAN (best ratio)",
                "semanticgan": "semanticGAN (best ratio)", "oracle": "oracle (ground-truth masks)"}
 METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
@@ -73,28 +75,48 @@ def val_miou(c: dict) -> float | None:
     return c.get("val_miou")
 
 
+def seed_differences(cells: list[dict], a: str, ratio_a: float, b: str, ratio_b: float,
+                     test: str) -> dict[int, float]:
+    """mIoU(a, ratio_a) − mIoU(b, ratio_b) in mIoU points (× 100), per seed that has both cells."""
+    va = seed_values(cells, a, ratio_a, test_miou(test))
+    vb = seed_values(cells, b, ratio_b, test_miou(test))
+    return {seed: 100.0 * (va[seed] - vb[seed]) for seed in sorted(va.keys() & vb.keys())}
+
+
+def gain_record(a: str, b: str, test: str, per_seed: dict[int, float], ratios: list[float],
+                **extra: Any) -> dict[str, Any]:
+    """A paired comparison's entry: per-seed values in points, their mean and 95% t-interval over seeds."""
+    values = [per_seed[seed] for seed in sorted(per_seed)]
+    spread = seed_interval(values)
+    return {"a": a, "b": b, "test": test, "mean_points": spread["mean"], "seeds": sorted(per_seed),
+            "n_seeds": spread["n"], "ratios": ratios, "per_seed_points": values, "std_points": spread["std"],
+            "ci95_points": spread["ci95"], "p_value": spread["p_value"], **extra}
+
+
 def paired_gain(cells: list[dict], a: str, b: str, ratios: list[float], test: str) -> dict[str, Any] | None:
     """Mean over ratios > 0 of mIoU(a, r) − mIoU(b, r), computed per seed, then mean ± 95% t-interval over
     seeds; b may be REAL_ONLY (its ratio-0 cell of the same seed). In mIoU points (× 100).
 
     With an uneven design (some ratios run at fewer seeds) the average is taken over the ratios that have
     every seed of the best-covered ratio, so each seed's value averages the same ratios."""
-    diffs: dict[float, dict[int, float]] = {}
-    for r in (r for r in ratios if r > 0):
-        va = seed_values(cells, a, r, test_miou(test))
-        vb = seed_values(cells, b, 0.0 if b == REAL_ONLY else r, test_miou(test))
-        common = va.keys() & vb.keys()
-        if common:
-            diffs[r] = {seed: 100.0 * (va[seed] - vb[seed]) for seed in common}
+    diffs = {r: d for r in ratios if r > 0
+             for d in [seed_differences(cells, a, r, b, 0.0 if b == REAL_ONLY else r, test)] if d}
     if not diffs:
         return None
     seeds = max((set(d) for d in diffs.values()), key=lambda d: (len(d), sorted(d)))
     used = sorted(r for r, d in diffs.items() if seeds <= d.keys())
-    values = [float(np.mean([diffs[r][seed] for r in used])) for seed in sorted(seeds)]
-    spread = seed_interval(values)
-    return {"a": a, "b": b, "test": test, "mean_points": spread["mean"], "seeds": sorted(seeds),
-            "n_seeds": spread["n"], "ratios": used, "per_seed_points": values, "std_points": spread["std"],
-            "ci95_points": spread["ci95"], "p_value": spread["p_value"]}
+    return gain_record(a, b, test, {seed: float(np.mean([diffs[r][seed] for r in used])) for seed in seeds}, used)
+
+
+def chosen_gain(cells: list[dict], a: str, ratio_a: float, b: str, ratio_b: float,
+                test: str) -> dict[str, Any] | None:
+    """mIoU(a) − mIoU(b), each source at the ratio chosen for it on validation (the robot's segmenters), paired
+    by seed; b = REAL_ONLY compares with the same seed's ratio-0 cell. Same fields as paired_gain, plus the two
+    ratios."""
+    per_seed = seed_differences(cells, a, ratio_a, b, ratio_b, test)
+    if not per_seed:
+        return None
+    return gain_record(a, b, test, per_seed, sorted({ratio_a, ratio_b} - {0.0}), ratio_a=ratio_a, ratio_b=ratio_b)
 
 
 def seed_interval(values: list[float]) -> dict[str, Any]:
@@ -310,7 +332,15 @@ def pairs_generator(synthetic: Path) -> str | None:
     return (read_json(synthetic / "meta.json") or {}).get("generation", {}).get("generator")
 
 
-def segmentation_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
+def chosen_ratios(selection: dict | None) -> dict[str, float]:
+    """Each source's ratio on the robot (selection.json, chosen on validation); the real-only cells at 0."""
+    roles = (selection or {}).get("roles", {})
+    chosen = {REAL_ONLY: 0.0}
+    chosen.update({r["source"]: float(r["ratio"]) for r in roles.values() if r.get("source") not in (None, REAL_ONLY)})
+    return chosen
+
+
+def segmentation_section(work: Path, study: dict, figures: Path, selection: dict | None = None) -> dict[str, Any]:
     cells = load_cells(work / "sweep")
     record = read_json(work / "sweep" / "sweep.json") or {"tests": {PRIMARY_TEST: ""}}
     tests = list(record["tests"])
@@ -338,12 +368,19 @@ def segmentation_section(work: Path, study: dict, figures: Path) -> dict[str, An
         pairs += [(g, REAL_ONLY) for g in study["gans"] if g not in ("wastegan", "semanticgan")]
         gains[t] = [g for a, b in pairs if a in study["gans"] and (b == REAL_ONLY or b in study["gans"])
                     for g in [paired_gain(cells, a, b, study["ratios"], t)] if g is not None]
-    return {"tests": tests, "summary": rows_by_test, "val": val_rows, "gains": gains, "plots": plots,
+    # The same comparisons between the robot's segmenters: each GAN source at its validation-chosen ratio.
+    chosen = chosen_ratios(selection)
+    chosen_gains = {t: [g for a, b in PAPER_MIOU_PAIRS if a in chosen and b in chosen
+                        for g in [chosen_gain(cells, a, chosen[a], b, chosen[b], t)] if g is not None]
+                    for t in tests}
+    return {"tests": tests, "summary": rows_by_test, "val": val_rows, "gains": gains, "chosen_gains": chosen_gains,
+            "plots": plots,
             "n_cells": len(cells), "train_seconds": sum(c.get("train_seconds") or 0.0 for c in cells)}
 
 
-def find_gain(seg: dict, test: str, a: str, b: str) -> dict | None:
-    return next((g for g in seg["gains"].get(test, []) if g["a"] == a and g["b"] == b), None)
+def find_gain(seg: dict, test: str, a: str, b: str, key: str = "gains") -> dict | None:
+    """A paired comparison of seg: averaged over ratios ("gains") or at the chosen ratios ("chosen_gains")."""
+    return next((g for g in seg.get(key, {}).get(test, []) if g["a"] == a and g["b"] == b), None)
 
 
 # --- robot trials per role, over its seeds ---------------------------------------------------------------
@@ -485,8 +522,10 @@ def paper_row(figure: str, where: str, unit: str, paper: float, ours: dict[str, 
 def paper_figures(seg: dict, robot: dict[str, Any]) -> list[dict[str, Any]]:
     """Every figure of the paper this study measures: its mIoU gains on the primary test, and Table I's role
     differences at the default operating point and, once tuned trials exist, at the tuned one."""
-    rows = [paper_row(f"mIoU gain, {a} − {b}", "plant test", "mIoU points", paper,
-                      find_gain(seg, PRIMARY_TEST, a, b)) for (a, b), paper in PAPER_MIOU_GAINS.items()]
+    rows = [paper_row(f"mIoU gain, {a} − {b}", where, "mIoU points", paper, find_gain(seg, PRIMARY_TEST, a, b, key))
+            for key, where in (("gains", "plant test, mean over ratios"),
+                               ("chosen_gains", "plant test, ratios chosen on validation"))
+            for (a, b), paper in PAPER_MIOU_GAINS.items()]
     points = [("default", "default operating point", None)]
     if robot["tuned"]["roles"]:
         points.append(("tuned", "tuned operating point", TUNED_PAPER_NOTE))
@@ -515,8 +554,12 @@ def describe_gain(g: dict | None, what: str, paper: float | None) -> str:
     if g is None:
         return f"{what}: not measured (no paired cells)."
     seeds = f"{g['n_seeds']} seed{'s' if g['n_seeds'] != 1 else ''}"
-    over = ", ".join(f"{r:g}" for r in g.get("ratios", []))
-    text = f"{what}: {g['mean_points']:+.1f} mIoU points on average over ratios {over} ({seeds}"
+    if "ratio_a" in g:  # a chosen_gain: each source at its own ratio
+        at = [f"{s} {r:g}" for s, r in ((g["a"], g["ratio_a"]), (g["b"], g["ratio_b"])) if s != REAL_ONLY]
+        over = f"at the ratios chosen on validation: {', '.join(at)}"
+    else:
+        over = "on average over ratios " + ", ".join(f"{r:g}" for r in g.get("ratios", []))
+    text = f"{what}: {g['mean_points']:+.1f} mIoU points {over} ({seeds}"
     if g["ci95_points"] is not None:
         lo, hi = g["ci95_points"]
         text += f", 95% CI [{lo:+.1f}, {hi:+.1f}])"
@@ -659,6 +702,11 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, robot: dict[str, An
                              "(plant test)", None))
     out.append(describe_gain(find_gain(seg, t, "wastegan", "semanticgan"), "wasteGAN vs semanticGAN augmentation "
                              "(plant test)", PAPER_MIOU_GAIN_VS_SEMANTICGAN))
+    for a, b in PAPER_MIOU_PAIRS:  # the robot's segmenters: each source at its validation-chosen ratio
+        g = find_gain(seg, t, a, b, "chosen_gains")
+        if g is not None:
+            out.append(describe_gain(g, f"The robot's segmenters, {a} vs {b} (plant test)",
+                                     PAPER_MIOU_GAINS.get((a, b))))
     for test in seg["tests"]:
         if test != t:
             out.append(describe_gain(find_gain(seg, test, "wastegan", REAL_ONLY),
@@ -855,12 +903,13 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
                          f"{delta} | {r['n']} | {ious} |")
         lines += ["", "| comparison (paired by seed, mean over the ratios listed) | ratios | mIoU points | 95% CI | "
                   "seeds | paper |", "|---|---|---|---|---|---|"]
-        for g in seg["gains"].get(test, []):
+        for g in seg["gains"].get(test, []) + seg.get("chosen_gains", {}).get(test, []):
             ci = "n/a (1 seed)" if g["ci95_points"] is None else \
                 f"[{g['ci95_points'][0]:+.1f}, {g['ci95_points'][1]:+.1f}]"
             p = PAPER_MIOU_GAINS.get((g["a"], g["b"])) if test == PRIMARY_TEST else None
-            lines.append(f"| {g['a']} − {g['b']} | {', '.join(f'{r:g}' for r in g['ratios'])} | "
-                         f"{g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
+            ratios = (", ".join(f"{r:g}" for r in g["ratios"]) if "ratio_a" not in g else
+                      f"{g['ratio_a']:g} vs {g['ratio_b']:g} (chosen on validation)")
+            lines.append(f"| {g['a']} − {g['b']} | {ratios} | {g['mean_points']:+.1f} | {ci} | {g['n_seeds']} | "
                          f"{'—' if p is None else f'{p:+.1f}'} |")
         lines.append("")
     lines += ["### Validation mIoU (used to pick the robot segmenters)", "",
@@ -901,8 +950,8 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     times = timings(work)
     data = data_section(work, study, figures)
     gans = gan_section(work, study, times, figures)
-    seg = segmentation_section(work, study, figures)
     selection = read_json(work / "selection.json")
+    seg = segmentation_section(work, study, figures, selection)
     trials = read_json(work / "trials" / "summary.json")
     tuned = read_json(work / "trials_tuned" / "summary.json")
     robot = {}
