@@ -1,0 +1,22 @@
+cup_radius_m: 0.02204468758700704
+score_type: softmax
+threshold: 0.9932836308658564
+min_area_px: 23
+top_k: 1
+classes:
+- 1
+- 2
+- 3
+- 4
+normal_window: 15
+min_valid_depth_share: 0.25
+method: fast
+thinning_kernel: square
+nominal_depth_m: 1.0
+fallback_radius_px: 8.0
+approach_offset_m: 0.06735224385980171
+descend_offset_m: 0.004035843195347799
+choice: erosion
+seal_candidates: 40
+max_approach_tilt_deg: 40.0
+seal_min_valid_share: 0.6
