@@ -41,8 +41,9 @@ PAPER_TABLE_I = {"no_aug": {"a_c": 0.44, "a_g": 0.29, "fpr": 0.3},
                  "wastegan": {"a_c": 0.45, "a_g": 0.35, "fpr": 0.2}}
 PAPER_MIOU_GAINS = {("wastegan", REAL_ONLY): PAPER_MIOU_GAIN_VS_REAL,  # (A, B) of paired_gain -> the paper's A − B
                     ("wastegan", "semanticgan"): PAPER_MIOU_GAIN_VS_SEMANTICGAN}
-# The comparisons made between the robot's segmenters too, each source at its validation-chosen ratio.
-PAPER_MIOU_PAIRS = (("wastegan", REAL_ONLY), ("semanticgan", REAL_ONLY), ("wastegan", "semanticgan"))
+# The headline mIoU comparisons (A, B): averaged over ratios, and between the robot's segmenters (each source at
+# its validation-chosen ratio).
+HEADLINE_PAIRS = (("wastegan", REAL_ONLY), ("semanticgan", REAL_ONLY), ("wastegan", "semanticgan"))
 ROLE_LABELS = {"no_aug": "no augmentation", "wastegan": "wasteGAN (best ratio)",
                "semanticgan": "semanticGAN (best ratio)", "oracle": "oracle (ground-truth masks)"}
 METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR"}
@@ -363,19 +364,18 @@ def segmentation_section(work: Path, study: dict, figures: Path, selection: dict
                                  "val_miou_std": float(arr.std(ddof=1)) if len(arr) > 1 else 0.0, "n": len(arr)})
     gains = {}
     for t in tests:
-        pairs = [("wastegan", REAL_ONLY), ("semanticgan", REAL_ONLY), ("wastegan", "semanticgan")]
+        pairs = list(HEADLINE_PAIRS)
         pairs += [("wastegan", g) for g in study["gans"] if g not in ("wastegan", "semanticgan")]
         pairs += [(g, REAL_ONLY) for g in study["gans"] if g not in ("wastegan", "semanticgan")]
         gains[t] = [g for a, b in pairs if a in study["gans"] and (b == REAL_ONLY or b in study["gans"])
                     for g in [paired_gain(cells, a, b, study["ratios"], t)] if g is not None]
     # The same comparisons between the robot's segmenters: each GAN source at its validation-chosen ratio.
     chosen = chosen_ratios(selection)
-    chosen_gains = {t: [g for a, b in PAPER_MIOU_PAIRS if a in chosen and b in chosen
+    chosen_gains = {t: [g for a, b in HEADLINE_PAIRS if a in chosen and b in chosen
                         for g in [chosen_gain(cells, a, chosen[a], b, chosen[b], t)] if g is not None]
                     for t in tests}
     return {"tests": tests, "summary": rows_by_test, "val": val_rows, "gains": gains, "chosen_gains": chosen_gains,
-            "plots": plots,
-            "n_cells": len(cells), "train_seconds": sum(c.get("train_seconds") or 0.0 for c in cells)}
+            "plots": plots, "n_cells": len(cells), "train_seconds": sum(c.get("train_seconds") or 0.0 for c in cells)}
 
 
 def find_gain(seg: dict, test: str, a: str, b: str, key: str = "gains") -> dict | None:
@@ -702,7 +702,7 @@ def findings(study: dict, data: dict, gans: dict, seg: dict, robot: dict[str, An
                              "(plant test)", None))
     out.append(describe_gain(find_gain(seg, t, "wastegan", "semanticgan"), "wasteGAN vs semanticGAN augmentation "
                              "(plant test)", PAPER_MIOU_GAIN_VS_SEMANTICGAN))
-    for a, b in PAPER_MIOU_PAIRS:  # the robot's segmenters: each source at its validation-chosen ratio
+    for a, b in HEADLINE_PAIRS:  # the robot's segmenters: each source at its validation-chosen ratio
         g = find_gain(seg, t, a, b, "chosen_gains")
         if g is not None:
             out.append(describe_gain(g, f"The robot's segmenters, {a} vs {b} (plant test)",
