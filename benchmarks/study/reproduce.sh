@@ -172,6 +172,13 @@ if [ "$SCALE" = gpu ]; then
     | tee "$WORK/projection.md"
 fi
 
+# Jobs of a split run (UNTIL=sweep ...) share the data, the GANs' pairs and the KID results: each job renders
+# (or checks), draws and scores them in turn under a blocking lock on the work folder, so two jobs started
+# together wait for each other instead of one failing on a dataset folder's own lock; the later one then
+# finds everything done.
+shared_lock() { exec 9>"$WORK/.shared_stages.lock"; flock 9; }
+shared_unlock() { flock -u 9; exec 9>&-; }
+
 # --- 1. data ----------------------------------------------------------------------------------------
 render_plant() {  # the labeled plant splits (one dataset root: one render at a time)
   stage render_plant_train $WG data render --domain plant --split train --n "$N_TRAIN" --seed "$SEED" --out "$PLANT"
@@ -195,6 +202,7 @@ render_others() {  # lab test and the unlabelled plant frames (two other roots)
         --out "$WORK/data/plant_unlabeled"
   fi
 }
+shared_lock
 if [ "$RENDER_JOBS" -gt 1 ]; then  # the two groups side by side: about half the wall time on two cores
   render_plant & plant_job=$!
   render_others & others_job=$!
@@ -206,6 +214,7 @@ $WG data check "$PLANT"
 $WG data check "$LAB"
 not_rendered=(); [ "$NEED_UNLABELED" = 1 ] || not_rendered=(--not-rendered data/plant_unlabeled/train)
 $PY benchmarks/study/carry.py verify --work "$WORK" "${not_rendered[@]}"  # a run carried from another machine: the same frames?
+shared_unlock
 
 # --- 5a. the segmenter preset and the real-only cell (its encoder is the KID feature network) --------
 SEG_YAML=$WORK/presets/segmenter.yaml
@@ -242,10 +251,12 @@ sampler_flags() {  # NAME: the `gan export` weights and prior flags configured f
 generate() {  # NAME: export the GAN's sampler file (weights and prior as configured), then draw its pairs
   local flags
   mapfile -t flags < <(sampler_flags "$1")
+  shared_lock
   [ -f "$WORK/gan/$1/sampler.pt" ] || stage "gan_export_$1" $WG gan export --checkpoint "$WORK/gan/$1/checkpoint.pt" \
       "${flags[@]}" --out "$WORK/gan/$1/sampler.pt"
   stage "gan_generate_$1" $WG gan generate --checkpoint "$WORK/gan/$1/sampler.pt" --n "$N_GEN" \
       --out "$WORK/synthetic/$1" --seed "$SEED" --device "$DEVICE"
+  shared_unlock
 }
 for gan in $GANS; do
   preset=$WORK/presets/gan_$gan.yaml   # the named preset at the study's scale and patch size
@@ -286,9 +297,10 @@ fi
 # --- 4. GAN quality: KID vs plant test, plus the real-train reference --------------------------------
 kid() {  # NAME ARGS...
   local name=$1; shift
-  [ -f "$WORK/quality/$name.json" ] && return 0
-  stage "kid_$name" $WG gan quality --real "$PLANT" --features "$FEATURES" --n "$KID_N" --seed "$SEED" \
-      --out "$WORK/quality/$name.json" "$@"
+  shared_lock
+  [ -f "$WORK/quality/$name.json" ] || stage "kid_$name" $WG gan quality --real "$PLANT" --features "$FEATURES" \
+      --n "$KID_N" --seed "$SEED" --out "$WORK/quality/$name.json" "$@"
+  shared_unlock
 }
 kid real_train --synthetic "$PLANT" --synthetic-split train --scale "$SEG_SCALE" --crop "$CROP"
 for gan in $GANS; do kid "$gan" --synthetic "$WORK/synthetic/$gan" --pair-consistency; done
