@@ -157,3 +157,28 @@ def test_a_split_no_stage_needs_may_stay_unrendered_and_keeps_its_digest(carry, 
     other.write_text("another unlabelled frame")
     with pytest.raises(ValueError, match="differ"):  # rendered after all: it must match
         carry.verify(fresh, ["data/plant_unlabeled/train"])
+
+
+def test_allow_drift_accepts_other_bytes_once_recorded_but_never_missing_frames(carry, tmp_path):
+    """A split rendered with other bytes (same scenes on another CPU) passes verify --allow-drift and is logged
+    once per rendering; a split with frames missing is refused even then; the plain verify still refuses."""
+    work = make_work(tmp_path)
+    pack = tmp_path / "pack"
+    carry.save(work, pack, [])
+    fresh = tmp_path / "fresh"
+    carry.restore(pack, fresh)
+    (fresh / "data/plant/train/data").mkdir(parents=True)
+    (fresh / "data/plant/train/data/000000.png").write_text("frame")
+    with pytest.raises(ValueError, match=r"2 files expected, 1 found"):  # a missing mask is no drift
+        carry.verify(fresh, allow_drift=True)
+    (fresh / "data/plant/train/sem_seg").mkdir()
+    (fresh / "data/plant/train/sem_seg/000000.png").write_text("the same mask, other bytes")
+    assert carry.main(["verify", "--work", str(fresh)]) == 2
+    assert not (fresh / carry.DRIFT_LOG).exists()
+    for _ in range(2):
+        assert carry.main(["verify", "--work", str(fresh), "--allow-drift"]) == 0
+    records = [json.loads(line) for line in (fresh / carry.DRIFT_LOG).read_text().splitlines()]
+    assert len(records) == 1 and list(records[0]["splits"]) == ["data/plant/train"]
+    drift = records[0]["splits"]["data/plant/train"]
+    assert drift["expected"] == json.loads((pack / carry.MANIFEST).read_text())["data/plant/train"]
+    assert drift["rendered"] == carry.data_manifest(fresh)["data/plant/train"] != drift["expected"]

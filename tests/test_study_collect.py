@@ -253,7 +253,26 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
         (work / folder).mkdir()
         (work / folder / "summary.json").write_text(json.dumps(trials_summary(SEEDED_COUNTS, suffix)))
 
+    # a part of the run was carried to a machine that rendered the frames with other bytes (carry.py --allow-drift)
+    real_seed_0 = work / "sweep" / "cells" / "m" / "real" / "ratio_0" / "seed_0"
+    real_test = json.loads((real_seed_0 / "test.json").read_text())
+    real_test["metrics"]["test"]["iou"] = {"background": 0.9, "metal": 0.2}
+    (real_seed_0 / "test.json").write_text(json.dumps(real_test))
+    (work / "data_drift.jsonl").write_text(json.dumps(
+        {"recorded": "2026-01-02T00:00:00+00:00", "host": "h", "cpu": "CPU X", "splits": {
+            "data/plant/test": {"expected": {"files": 2, "sha256": "a"}, "rendered": {"files": 2, "sha256": "b"}}}}) + "\n")
+    (work / "drift_check").mkdir()
+    (work / "drift_check" / "metrics.json").write_text(json.dumps({
+        "checkpoint": str(real_seed_0 / "best.pt"), "miou": real_test["metrics"]["test"]["miou"] + 0.0005,
+        "iou": {"background": 0.901, "metal": 0.2}}))
+
     result = collect.report(work, docs)
+    drift = result["data"]["drift"]
+    assert drift["records"] == [{"recorded": "2026-01-02T00:00:00+00:00", "cpu": "CPU X", "splits": ["data/plant/test"]}]
+    assert drift["check"]["delta_points"] == pytest.approx(0.05)
+    assert drift["check"]["iou_delta_points"] == pytest.approx({"background": 0.1, "metal": 0.0})
+    assert "on CPU X (data/plant/test)" in (docs / "RESULTS.md").read_text()
+    assert "(+0.05 points; per class background +0.10, metal +0.00)" in (docs / "RESULTS.md").read_text()
     rows = json.loads((docs / "results.json").read_text())["paper_vs_ours"]
     assert rows == result["paper_vs_ours"]
     by = {(r["figure"], r["where"]): r for r in rows}

@@ -38,10 +38,12 @@ import argparse
 import hashlib
 import json
 import os
+import platform
 import re
 import shutil
 import sys
 from collections.abc import Sequence
+from datetime import datetime, timezone
 from pathlib import Path
 
 from wastegan.atomic import copy_file, write_json
@@ -51,6 +53,7 @@ SMALL_SUFFIXES = (".json", ".jsonl", ".yaml", ".md", ".png", ".csv")
 SKIP_FOLDERS = ("data", "synthetic")          # re-made: rendered frames, generated pairs
 DEFAULT_WEIGHTS = ("sweep/cells/*/real/ratio_0/seed_0/best.pt",)
 MANIFEST = "data_manifest.json"
+DRIFT_LOG = "data_drift.jsonl"  # renders accepted by verify --allow-drift
 
 
 def data_manifest(work: Path) -> dict[str, dict[str, object]]:
@@ -161,10 +164,37 @@ def restore(pack: Path, work: Path) -> None:
     print(f"restored {copied} files into {work} ({kept} already there, kept)")
 
 
-def verify(work: Path, not_rendered: Sequence[str] = ()) -> None:
+def record_drift(work: Path, splits: dict[str, dict[str, object]]) -> None:
+    """Append one line to ``DRIFT_LOG`` for this rendering (skipped when the same one is recorded already)."""
+    log = work / DRIFT_LOG
+    lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
+    if any(entry["splits"] == splits for entry in lines):
+        return
+    entry = {"recorded": datetime.now(timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
+             "cpu": cpu_model(), "splits": splits}
+    with log.open("a") as out:  # one short line per append: a cut-off job leaves at most one partial line
+        out.write(json.dumps(entry) + "\n")
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def verify(work: Path, not_rendered: Sequence[str] = (), allow_drift: bool = False) -> None:
     """Refuse a WORK whose rendered splits differ from the carried manifest. A split named in ``not_rendered``
     (one no stage left to run reads, e.g. the unlabelled frames of a GAN that has finished) may be absent;
-    if it is there, it must match too."""
+    if it is there, it must match too.
+
+    ``allow_drift`` accepts splits that were rendered (same file count) but differ in their bytes, as the same
+    scenes rendered on another CPU can (the renderer's floating point is not bit-identical across machines),
+    and records each such difference once in ``DRIFT_LOG`` so the report can say that the carried results
+    were made on another machine's frames. A missing or incomplete split is refused all the same."""
     expected_path = work / MANIFEST
     if not expected_path.is_file():
         return  # not a carried run: nothing to compare with
@@ -173,6 +203,14 @@ def verify(work: Path, not_rendered: Sequence[str] = ()) -> None:
     skipped = [split for split in expected if split in not_rendered and split not in actual]
     differ = [f"{split} ({want['files']} files expected, {actual.get(split, {}).get('files', 0)} found)"
               for split, want in expected.items() if actual.get(split) != want and split not in skipped]
+    drifted = [split for split, want in expected.items() if split not in skipped and actual.get(split) != want
+               and actual.get(split, {}).get("files") == want["files"]]
+    if differ and allow_drift and len(drifted) == len(differ):
+        record_drift(work, {split: {"expected": expected[split], "rendered": actual[split]} for split in drifted})
+        print(f"warning: {work}: {len(drifted)} splits rendered here differ in their bytes from the carried "
+              f"manifest ({', '.join(drifted)}); accepted (allow drift), recorded in {work / DRIFT_LOG}",
+              file=sys.stderr)
+        return
     if differ:
         raise ValueError(f"{work}: the rendered data differ from the ones the carried results were made on: "
                          f"{', '.join(differ)}. Render with the code of the run that wrote {expected_path}, "
@@ -198,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, required=True)
     p.add_argument("--not-rendered", action="append", default=[], metavar="SPLIT",
                    help="a split (e.g. data/plant_unlabeled/train) that may be absent: no stage left reads it")
+    p.add_argument("--allow-drift", action="store_true",
+                   help=f"accept splits whose bytes differ (same file count), recording them in WORK/{DRIFT_LOG}")
     p = commands.add_parser("halve", help="store WORK's robot checkpoints as float16, as a restored run has them")
     p.add_argument("--work", type=Path, required=True)
     p.add_argument("--half-weights", action="append", default=[], help="glob under WORK (repeatable)")
@@ -212,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "halve":
             halve(args.work, args.half_weights, args.weights or list(DEFAULT_WEIGHTS))
         else:
-            verify(args.work, args.not_rendered)
+            verify(args.work, args.not_rendered, args.allow_drift)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

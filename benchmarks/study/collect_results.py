@@ -272,7 +272,27 @@ def data_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
                                title="class pixel frequency: real splits vs each synthetic set")
         figure = "figures/class_frequencies.png"
     return {"frames": counts, "class_frequencies": {k: v["frequencies"] for k, v in series.items()},
-            "figure": figure}
+            "figure": figure, "drift": drift_section(work)}
+
+
+def drift_section(work: Path) -> dict[str, Any] | None:
+    """The renders accepted with other bytes than the carried results were made on (carry.py verify
+    --allow-drift, WORK/data_drift.jsonl) and the drift check: the real-only seed-0 segmenter's plant test
+    mIoU on the frames of the last machine beside the one in its carried test.json. None when no drift."""
+    log = work / "data_drift.jsonl"
+    if not log.is_file():
+        return None
+    records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    check = read_json(work / "drift_check" / "metrics.json")
+    carried = None
+    if check:
+        test = read_json(Path(check["checkpoint"]).parent / "test.json")
+        carried = test["metrics"]["test"] if test else None
+    return {"records": [{"recorded": r["recorded"], "cpu": r["cpu"], "splits": sorted(r["splits"])} for r in records],
+            "check": None if not (check and carried) else {
+                "checkpoint": check["checkpoint"], "miou_rendered_here": check["miou"],
+                "miou_carried": carried["miou"], "delta_points": 100 * (check["miou"] - carried["miou"]),
+                "iou_delta_points": {c: 100 * (check["iou"][c] - carried["iou"][c]) for c in check["iou"]}}}
 
 
 def pairs_grid(synthetic: Path, figures: Path, name: str, n: int = 16) -> str | None:
@@ -828,6 +848,12 @@ def paper_section(rows: list[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
+def seed_std_points(seg: dict) -> float:
+    """The sample std over seeds of the real-only cell's plant test mIoU, in points (nan without the cell)."""
+    rows = [r for r in seg["summary"].get(PRIMARY_TEST, []) if r["source"] == REAL_ONLY]
+    return 100 * rows[0]["miou_std"] if rows and rows[0]["miou_std"] is not None else float("nan")
+
+
 def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, found, tuned_lines=(),
              paper_lines=()) -> str:
     lines = ["# Results: the paper's evaluation on the embedded benchmark", "",
@@ -845,6 +871,19 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
     lines += ["| set | " + " | ".join(CLASS_NAMES) + " |", "|---|" + "---|" * len(CLASS_NAMES)]
     for label, freqs in data["class_frequencies"].items():
         lines.append(f"| {label} | " + " | ".join(f"{freqs[c]:.4f}" for c in CLASS_NAMES) + " |")
+    drift = data.get("drift")
+    if drift:
+        where = "; ".join(f"{r['recorded']} on {r['cpu']} ({', '.join(r['splits'])})" for r in drift["records"])
+        lines += ["", f"**Frames rendered again with other bytes**: a part of this run was carried to another machine, "
+                  f"whose renderer drew the same scenes with other bytes (floating point differs across CPUs): "
+                  f"{where}. Cells trained after that point saw these frames."]
+        c = drift["check"]
+        if c:
+            lines += [f"Drift check: the real-only seed-0 segmenter scores plant test mIoU {c['miou_rendered_here']:.4f} "
+                      f"on the new frames against {c['miou_carried']:.4f} carried ({c['delta_points']:+.2f} points; "
+                      "per class " + ", ".join(f"{k} {v:+.2f}" for k, v in c["iou_delta_points"].items()) +
+                      f"), beside a seed-to-seed std of {seed_std_points(seg):.2f} points for real-only plant "
+                      "test mIoU; cells from both renders are compared as one."]
     feat = gans["features"]
     lines += ["", "## GANs", ""]
     if feat:

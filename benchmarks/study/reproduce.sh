@@ -110,6 +110,10 @@ if [ "$SCALE" = quick ] || [ "$SCALE" = gpu ]; then : "${SHIP:=}"; else : "${SHI
 # still train the rest: trains no sweep cell, runs those roles' trials, tuning and tuned trials, then stops
 # before the report. The trial folders resume and merge, so the final plain run adds only the missing roles.
 : "${TRIAL_ROLES:=}"
+# A work folder restored from a pack whose frames this machine renders with other bytes (the same scenes; the
+# renderer's floating point differs across CPUs): ALLOW_DATA_DRIFT=1 goes on and records the difference in
+# WORK/data_drift.jsonl, which the report cites. Unset, such a folder is refused.
+: "${ALLOW_DATA_DRIFT:=0}"
 export OMP_NUM_THREADS=$THREADS OMP_WAIT_POLICY=PASSIVE
 
 PLANT=$WORK/data/plant
@@ -213,6 +217,7 @@ fi
 $WG data check "$PLANT"
 $WG data check "$LAB"
 not_rendered=(); [ "$NEED_UNLABELED" = 1 ] || not_rendered=(--not-rendered data/plant_unlabeled/train)
+[ "$ALLOW_DATA_DRIFT" = 1 ] && not_rendered+=(--allow-drift)
 $PY benchmarks/study/carry.py verify --work "$WORK" "${not_rendered[@]}"  # a run carried from another machine: the same frames?
 shared_unlock
 
@@ -237,6 +242,14 @@ FEATURES=$(ls "$SWEEP"/cells/*/real/ratio_0/seed_"$FIRST_SEED"/best.pt | head -n
 # The feature network of the KID curve each GAN logs while it trains (default: the same one). A run that
 # changes its segmenter recipe after some GANs have trained keeps theirs here, so every curve stays comparable.
 : "${MONITOR_FEATURES:=$FEATURES}"
+# Frames accepted with other bytes (ALLOW_DATA_DRIFT=1): how much does that move a carried result? The real-only
+# seed-0 segmenter (carried whole) scored again on this machine's plant test, beside its carried test.json.
+if [ -f "$WORK/data_drift.jsonl" ] && [ ! -f "$WORK/drift_check/metrics.json" ]; then
+  shared_lock
+  [ -f "$WORK/drift_check/metrics.json" ] || stage drift_check $WG seg eval --checkpoint "$FEATURES" --data "$PLANT" \
+      --split test --device "$DEVICE" --out "$WORK/drift_check"
+  shared_unlock
+fi
 
 # --- 2./3. GANs and their synthetic sets ------------------------------------------------------------
 if [ $((GAN_BATCH % NPROC)) -ne 0 ]; then echo "GAN_BATCH=$GAN_BATCH is not a multiple of NPROC=$NPROC" >&2; exit 2; fi
