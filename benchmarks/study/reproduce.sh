@@ -53,7 +53,7 @@ case "$SCALE" in
          # for the curve further out; every cell trains the real-only cell's steps (EPOCH_SIZE real). A cell
          # takes about 48 min of one core (benchmarks/study/README.md), so three seeds at every ratio of every
          # source (63 cells) would be about 50 core-hours; ratio 25 is left to the full scale.
-         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5:0,1,2 no_limc,no_genxl,no_guard:1:0,1,2 wastegan,semanticgan:5,10:0}" ;;
+         : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5,5,10:0,1,2 no_limc,no_genxl,no_guard:1:0,1,2}" ;;
   quick) : "${SEG_SCALE:=32}" "${CROP:=32}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
            "${PAPER_ONLY_RUNS:=2}" "${WORK:=out/study_quick}" "${THREADS:=1}" "${WORKERS:=2}" ;;
