@@ -1,0 +1,32 @@
+arch: Unet
+encoder: resnet18
+scale: 160
+crop: 64
+crops_per_frame: 8
+epoch_size: real
+scale_jitter:
+- 0.8
+- 1.25
+focus_prob: 0.5
+focus_balance: set
+paste_prob: 0.0
+epochs: 80
+batch_size: 16
+lr: 0.0025
+weight_decay: 0.0005
+pct_start: 0.3
+class_weighting: inverse_log
+class_weight_power: 0.5
+region_loss: none
+region_loss_weight: 1.0
+atrous_rates: null
+decoder_channels:
+- 128
+- 64
+- 32
+- 16
+- 8
+augment: true
+calibrate: true
+seed: 1
+encoder_weights: null
