@@ -201,11 +201,11 @@ def verify(work: Path, not_rendered: Sequence[str] = (), allow_drift: bool = Fal
     expected = json.loads(expected_path.read_text())
     actual = data_manifest(work)
     skipped = [split for split in expected if split in not_rendered and split not in actual]
-    differ = [f"{split} ({want['files']} files expected, {actual.get(split, {}).get('files', 0)} found)"
-              for split, want in expected.items() if actual.get(split) != want and split not in skipped]
-    drifted = [split for split, want in expected.items() if split not in skipped and actual.get(split) != want
-               and actual.get(split, {}).get("files") == want["files"]]
-    if differ and allow_drift and len(drifted) == len(differ):
+    mismatched = [split for split, want in expected.items() if actual.get(split) != want and split not in skipped]
+    differ = [f"{split} ({expected[split]['files']} files expected, {actual.get(split, {}).get('files', 0)} found)"
+              for split in mismatched]
+    drifted = [split for split in mismatched if actual.get(split, {}).get("files") == expected[split]["files"]]
+    if mismatched and allow_drift and drifted == mismatched:
         record_drift(work, {split: {"expected": expected[split], "rendered": actual[split]} for split in drifted})
         print(f"warning: {work}: {len(drifted)} splits rendered here differ in their bytes from the carried "
               f"manifest ({', '.join(drifted)}); accepted (allow drift), recorded in {work / DRIFT_LOG}",

@@ -199,10 +199,14 @@ def read_json(path: Path) -> Any:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def read_jsonl(path: Path) -> list[Any]:
+    """The records of a JSON-lines file ([] if absent)."""
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
 def timing_rows(work: Path) -> list[dict[str, Any]]:
     """The rows of WORK/timings.jsonl, one per finished stage invocation."""
-    path = work / "timings.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    return read_jsonl(work / "timings.jsonl")
 
 
 def timings(work: Path) -> dict[str, float]:
@@ -279,10 +283,9 @@ def drift_section(work: Path) -> dict[str, Any] | None:
     """The renders accepted with other bytes than the carried results were made on (carry.py verify
     --allow-drift, WORK/data_drift.jsonl) and the drift check: the real-only seed-0 segmenter's plant test
     mIoU on the frames of the last machine beside the one in its carried test.json. None when no drift."""
-    log = work / "data_drift.jsonl"
-    if not log.is_file():
+    records = read_jsonl(work / "data_drift.jsonl")
+    if not records:
         return None
-    records = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
     check = read_json(work / "drift_check" / "metrics.json")
     carried = None
     if check:

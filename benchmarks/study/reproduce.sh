@@ -48,11 +48,10 @@ case "$SCALE" in
          # training weights have KID -0.012 and pair consistency 0.219 there, its EMA generator with the mask
          # prior 0.110 and 0.171; wasteGAN's EMA generator with the prior is the better one (0.005 / 0.285
          # against 0.076 / 0.280 for its training weights)
-         # Three seeds where the paper's comparisons are made (real-only, wasteGAN and semanticGAN at ratios 1
-         # and 2.5; each ablation against wasteGAN at ratio 1, seed by seed), ratios 5 and 10 at the first seed
-         # for the curve further out; every cell trains the real-only cell's steps (EPOCH_SIZE real). A cell
-         # takes about 48 min of one core (benchmarks/study/README.md), so three seeds at every ratio of every
-         # source (63 cells) would be about 50 core-hours; ratio 25 is left to the full scale.
+         # Three seeds at every ratio of both paper GANs (real-only, wasteGAN and semanticGAN at ratios 1, 2.5,
+         # 5 and 10) and for each ablation against wasteGAN at ratio 1, seed by seed: 36 cells; every cell
+         # trains the real-only cell's steps (EPOCH_SIZE real). A cell takes 17-48 min of one core, by machine
+         # (benchmarks/study/README.md); ratio 25 is left to the full scale.
          : "${SWEEP_PLAN:=wastegan,semanticgan:0,1,2.5,5,10:0,1,2 no_limc,no_genxl,no_guard:1:0,1,2}" ;;
   quick) : "${SEG_SCALE:=32}" "${CROP:=32}" "${GAN_SUFFIX:=}" "${GAN_STEPS:=4}" "${GAN_BATCH:=2}" "${N_TRAIN:=6}" "${N_VAL:=2}" "${N_TEST:=4}" \
            "${N_LAB:=3}" "${RATIOS:=0,1}" "${SEEDS:=0}" "${SEG_PRESET:=tiny}" "${EPOCHS:=1}" "${RUNS:=4}" \
