@@ -148,16 +148,39 @@ def test_sharpness_loss_zero_for_same_image_and_penalises_blur():
     assert blurred.grad.abs().sum() > 0
 
 
-def test_perceptual_backbone_falls_back_to_discriminator_features_without_vgg_weights(tmp_path, monkeypatch):
-    from wastegan.gan.losses import build_perceptual_backbone, feature_statistics_distance
+def test_perceptual_backbone_without_vgg_weights_uses_imagenet_lite0(tmp_path, monkeypatch):
+    from wastegan.gan.losses import EfficientNetLiteFeatures, build_perceptual_backbone, feature_statistics_distance
 
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
-    name, vgg, note = build_perceptual_backbone("auto", None)
-    assert name == "discriminator" and vgg is None and "no VGG16 weights" in note and "hub" in note
+    name, net, note = build_perceptual_backbone("auto", None)
+    assert name == "efficientnet_lite0" and isinstance(net, EfficientNetLiteFeatures) and "no VGG16" in note
+    x = torch.rand(2, 3, 64, 64, requires_grad=True)
+    feats = net.train()(x)  # frozen: stays in eval mode, four stages at strides 2-16
+    assert not net.net.training and [f.shape[-1] for f in feats] == [32, 16, 8, 4]
+    feature_statistics_distance(feats, [f.detach() + 0.1 for f in feats]).backward()
+    assert x.grad.abs().sum() > 0 and all(p.grad is None for p in net.parameters())
+    assert build_perceptual_backbone("discriminator", None)[1] is None
     with pytest.raises(FileNotFoundError, match="nothing is downloaded"):
         build_perceptual_backbone("vgg16", None)
     with pytest.raises(FileNotFoundError, match="missing.pth"):
         build_perceptual_backbone("auto", str(tmp_path / "missing.pth"))
+
+
+def test_perceptual_backbone_without_any_weights_names_both_ways_out(tmp_path, monkeypatch):
+    import sys
+
+    from wastegan.gan.losses import build_perceptual_backbone
+    from wastegan.pretrained import PRETRAINED, PretrainedWeightsError
+
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
+    monkeypatch.setitem(sys.modules, PRETRAINED["efficientnet_lite0"].module, None)
+    with pytest.raises(PretrainedWeightsError, match=r"wastegan\[pretrained\].*perceptual_backbone: discriminator"):
+        build_perceptual_backbone("auto", None)
+
+
+def test_feature_statistics_distance():
+    from wastegan.gan.losses import feature_statistics_distance
+
     feats = [torch.randn(4, 8, 6, 6), torch.randn(4, 16, 3, 3)]
     assert feature_statistics_distance(feats, feats).item() == pytest.approx(0.0, abs=1e-10)
     assert feature_statistics_distance([f + 1 for f in feats], feats).item() > 0

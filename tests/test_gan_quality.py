@@ -99,6 +99,12 @@ def test_cli_kid_of_a_gan_checkpoint_and_of_a_real_reference(tiny_study, tmp_pat
     assert gan["features"]["arch"] == "Unet" and gan["features"]["feature_dim"] > 0
     assert "encoder" in gan["features"]["network"] and gan["features"]["trained_on"]["real"] == str(root)
     assert "KID" in res.output
+    # beside it: KID on the ImageNet network's pooled features, and each KID's real-vs-real floor
+    standard = gan["imagenet_kid"]
+    assert standard["features"]["feature_dim"] == 1280 and "EfficientNet" not in standard["features"]["layer"]
+    assert standard["features"]["weights"]["timm_model"] == "tf_efficientnet_lite0" and np.isfinite(standard["kid"])
+    assert gan["floor"]["real"]["split"] == "train" and np.isfinite(gan["floor"]["kid"])
+    assert np.isfinite(standard["floor"]["kid"]) and "ImageNet features" in res.output and "floor" in res.output
 
     # same command, same seed -> the same number
     again = runner.invoke(app, [*args, "--checkpoint", str(checkpoint), "--out", str(tmp_path / "again.json")])

@@ -239,13 +239,27 @@ def samples(
     wrote("sample grid", out)
 
 
+def _print_kid(which: str, result: dict) -> None:
+    floor = result.get("floor")
+    print(f"KID on {which} {result['kid']:.5f} ± {result['kid_std']:.5f}"
+          + (f" (floor, real {floor['real']['split']} vs real: {floor['kid']:.5f})" if floor else "")
+          + f" ({result['n_real']} real, {result['n_fake']} generated, {result['n_subsets']} subsets of "
+          f"{result['subset_size']}, scale {result['scale']}, {result['crop']}² patches)")
+
+
 @app.command("quality")
 @user_errors
 def quality(
     real: Path = typer.Option(..., "--real", help="Real dataset ROOT (its --real-split, default test)."),
-    features: Path = typer.Option(..., "--features",
-                                  help="Segmenter checkpoint (best.pt) trained on the real data: its encoder "
-                                       "gives the features."),
+    features: str = typer.Option(..., "--features",
+                                 help="Segmenter checkpoint (best.pt) trained on the real data, whose encoder "
+                                      "gives the features, or 'imagenet' (ImageNet EfficientNet-Lite0 only)."),
+    imagenet_kid: bool = typer.Option(True, "--imagenet-kid/--no-imagenet-kid",
+                                      help="Beside a segmenter's KID, also KID on the installed ImageNet "
+                                           "EfficientNet-Lite0's pooled features (wastegan[pretrained])."),
+    floor_split: str | None = typer.Option("train", "--floor-split",
+                                           help="Real split whose patches give each KID's floor (KID of "
+                                                "--real-split vs this split, same network); 'none': no floor."),
     out: Path = typer.Option(..., "--out", help="JSON file to write."),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="GAN checkpoint.pt or sampler file to sample "
                                                                       "from."),
@@ -269,7 +283,7 @@ def quality(
     optionally the pair consistency of the generated image/mask pairs."""
     from wastegan.atomic import write_json
     from wastegan.gan.generate import WEIGHTS
-    from wastegan.gan.quality import measure_kid, measure_pair_consistency
+    from wastegan.gan.quality import IMAGENET_FEATURES, measure_kid, measure_pair_consistency
 
     check_out_file(out)
     if n < 2:
@@ -277,12 +291,21 @@ def quality(
     if weights not in WEIGHTS:
         raise ValueError(f"--weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
     ema = weights == "ema"
-    result = measure_kid(real_root=real, features=features, checkpoint=checkpoint, synthetic_root=synthetic,
-                         real_split=real_split, synthetic_split=synthetic_split, n=n, seed=seed, scale=scale,
-                         crop=crop, n_subsets=subsets, subset_size=subset_size, ema=ema)
-    print(f"KID {result['kid']:.5f} ± {result['kid_std']:.5f} ({result['n_real']} real, {result['n_fake']} "
-          f"generated, {result['n_subsets']} subsets of {result['subset_size']}, scale {result['scale']}, "
-          f"{result['crop']}² patches)")
+    by_segmenter = features != IMAGENET_FEATURES
+    if by_segmenter and not Path(features).is_file():
+        raise FileNotFoundError(f"--features: segmenter checkpoint not found: {features} (or 'imagenet')")
+    if pairs and not by_segmenter:
+        raise ValueError("--pair-consistency needs a segmenter checkpoint as --features, not 'imagenet'")
+    floor = None if floor_split in (None, "none") else floor_split
+    kid_args = dict(real_root=real, checkpoint=checkpoint, synthetic_root=synthetic, real_split=real_split,
+                    synthetic_split=synthetic_split, n=n, seed=seed, scale=scale, crop=crop, n_subsets=subsets,
+                    subset_size=subset_size, ema=ema, floor_split=floor)
+    result = measure_kid(features=features, **kid_args)
+    _print_kid("segmenter features" if by_segmenter else "ImageNet features", result)
+    if by_segmenter and imagenet_kid:
+        result["imagenet_kid"] = measure_kid(features=IMAGENET_FEATURES,
+                                             **{**kid_args, "scale": result["scale"], "crop": result["crop"]})
+        _print_kid("ImageNet features", result["imagenet_kid"])
     if checkpoint is not None:
         from wastegan.gan.quality import generator_mask_statistics
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -88,7 +89,9 @@ def train(
     batch_size: int | None = typer.Option(None, help="Override the preset's batch size (per process under "
                                                      "torchrun: the global batch is nproc x this)."),
     seed: int | None = typer.Option(None, help="Seed (model init, crops, synthetic sample)."),
-    encoder_weights: Path | None = typer.Option(None, help="Local encoder weights file (no download)."),
+    encoder_weights: str | None = typer.Option(None, help="'imagenet' (the installed ImageNet weights of "
+                                                         "the encoder, e.g. tu-tf_efficientnet_lite0), 'none' "
+                                                         "(random init) or a local file; never a download."),
     init_from: Path | None = typer.Option(None, help="Start from this segmenter checkpoint (fine-tune)."),
     resume: bool = typer.Option(False, help="Continue the run in --out from its last checkpoint."),
     threads: int | None = typer.Option(None, help="torch CPU threads."),
@@ -97,6 +100,7 @@ def train(
 ) -> None:
     """Train a segmenter on real (+ ratio x synthetic) frames (one process, or one per GPU under torchrun)."""
 
+    from wastegan.seg.models import describe_encoder_weights
     from wastegan.seg.train import load_preset, train_segmenter
 
     _set_threads(threads)
@@ -105,11 +109,13 @@ def train(
         raise ValueError(f"--ratio must be a number >= 0 (synthetic frames per real frame), got {ratio:g}")
     cfg = load_preset(preset, arch=arch, encoder=encoder, epochs=epochs, epoch_size=epoch_size, scale=scale,
                       crop=crop, batch_size=batch_size, seed=seed,
-                      encoder_weights=str(encoder_weights) if encoder_weights else None)
+                      encoder_weights=encoder_weights)
+    if cfg.encoder_weights == "none":
+        cfg = dataclasses.replace(cfg, encoder_weights=None)
     dev = select_device(device, amp)
     if is_main_process():
         print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
-              f"{cfg.encoder_weights or 'random initialisation (no --encoder-weights file; nothing is downloaded)'}")
+              f"{describe_encoder_weights(cfg.encoder, cfg.encoder_weights)}")
     existed = out.exists()
     fresh = not resume and not (existed and any(out.iterdir()))
     try:

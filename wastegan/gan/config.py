@@ -49,7 +49,9 @@ class LossConfig:
     imc_weight: float = 1.0          # L_imc (0 disables)
     imc_bins: int = 256
     imc_ema: float = 0.9
-    perceptual_backbone: str = "auto"  # "auto" (VGG16 if on disk, else D features), "vgg16", "discriminator"
+    # L_p's features: "auto" (VGG16 if its weights are on disk, else the installed ImageNet EfficientNet-Lite0),
+    # "vgg16", "efficientnet_lite0", or "discriminator" (D_rgb's own block features: no pretrained network)
+    perceptual_backbone: str = "auto"
     vgg16_weights: str | None = None
     seg_stop_image_grad: bool = False  # SemanticGAN: D_seg's gradient does not reach the image branch
     r1_gamma: float = 0.0

@@ -11,6 +11,9 @@ Every ``train.metrics_every`` steps one JSON line is appended to ``RUN/metrics.j
 - KID (the unbiased estimate, ``kid`` and ``kid_std``) between the EMA generator's patches and
   patches of held-out real frames (the ``val`` split, else ``test``), on the features of a real-only
   segmenter given as ``kid_features`` (``wastegan.gan.quality``); absent when no feature network is given.
+  With it, and where ``wastegan[pretrained]`` is installed, ``kid_imagenet`` / ``kid_imagenet_std``: the same
+  KID on the ImageNet EfficientNet-Lite0's pooled features. Each has its floor (``kid_floor``,
+  ``kid_imagenet_floor``): the KID of real train patches against the same held-out patches, drawn dashed.
 
 ``training.png`` redraws every curve after each line. The lines already written are part of the training
 checkpoint, so a resumed run rewrites the file up to its checkpoint and continues it exactly.
@@ -29,7 +32,15 @@ import torch
 from wastegan.atomic import save_figure, write_text
 from wastegan.classes import CLASS_NAMES, NUM_CLASSES
 from wastegan.data.layout import SPLITS, split_dir
+from wastegan.gan.quality import (
+    ImageNetFeatures,
+    SegmenterFeatures,
+    dataset_crops,
+    kernel_inception_distance,
+    normalize_features,
+)
 from wastegan.gan.sampling import MaskTally, module_device, sample_inputs
+from wastegan.pretrained import PretrainedWeightsError
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "training.png"
@@ -59,10 +70,10 @@ class TrainingMonitor:
         self.real_shares = {name: float(freqs[name]) for name in CLASS_NAMES[:NUM_CLASSES]}
         self.records: list[dict[str, Any]] = []
         self._window: dict[str, list[float]] = {}
-        self.features = None
+        self.features = self.standard = None
+        self.floors: dict[str, float] = {}
         self.kid_note = "KID: off (no kid_features segmenter given)"
         if kid_features is not None:
-            from wastegan.gan.quality import SegmenterFeatures, dataset_crops, normalize_features
 
             self.features = SegmenterFeatures(kid_features)
             split = held_out_split(data_root)
@@ -71,6 +82,21 @@ class TrainingMonitor:
             self.real_features = normalize_features(self.features(crops, scale))
             self.kid_note = (f"KID: {len(crops)} patches of {data_root}/{split} vs {kid_samples} EMA samples, "
                              f"features of {kid_features}")
+            train_crops = dataset_crops(data_root, "train", scale, crop, kid_samples, KID_SEED + 1)
+            self.floors = {"kid_floor": self._kid(self.features, self.real_features, train_crops)}
+            try:
+                self.standard = ImageNetFeatures()
+            except PretrainedWeightsError as err:
+                self.kid_note += f"; no ImageNet KID ({err})"
+            else:
+                self.standard_real = normalize_features(self.standard(crops, scale))
+                self.floors["kid_imagenet_floor"] = self._kid(self.standard, self.standard_real, train_crops)
+                self.kid_note += "; and on ImageNet EfficientNet-Lite0 features"
+
+    def _kid(self, net, real_features: np.ndarray, images: np.ndarray, with_std: bool = False):
+        kid = kernel_inception_distance(real_features, normalize_features(net(images, self.scale)), n_subsets=50,
+                                        subset_size=1000, seed=KID_SEED)
+        return (kid["kid"], kid["kid_std"]) if with_std else kid["kid"]
 
     # --- per step -----------------------------------------------------------------------------------
 
@@ -106,11 +132,12 @@ class TrainingMonitor:
         record["mean_max_prob"] = tally.mean_max_prob()
         record["clipped_fraction"] = clipped / max(tally.pixels * 3, 1)
         if self.features is not None:
-            from wastegan.gan.quality import kernel_inception_distance, normalize_features
-
-            fake = normalize_features(self.features(np.concatenate(images)[: self.kid_samples], self.scale))
-            kid = kernel_inception_distance(self.real_features, fake, n_subsets=50, subset_size=1000, seed=KID_SEED)
-            record["kid"], record["kid_std"] = kid["kid"], kid["kid_std"]
+            fake = np.concatenate(images)[: self.kid_samples]
+            record["kid"], record["kid_std"] = self._kid(self.features, self.real_features, fake, with_std=True)
+            if self.standard is not None:
+                record["kid_imagenet"], record["kid_imagenet_std"] = self._kid(self.standard, self.standard_real,
+                                                                               fake, with_std=True)
+            record.update(self.floors)
         self.records.append(record)
         with open(self.out / METRICS_NAME, "a") as f:
             f.write(json.dumps(record) + "\n")
@@ -170,11 +197,14 @@ class TrainingMonitor:
         ax.set_yscale("log")
         ax.set_title("argmax class shares (EMA G; dashed: real)")
         ax = axes[1, 1]
-        if any("kid" in x for x in r):
-            kid, std = np.array(series("kid")), np.array(series("kid_std"))
-            ax.plot(steps, kid, label="KID vs held-out")
-            ax.fill_between(steps, kid - std, kid + std, alpha=0.3)
-        ax.set_title("KID (held-out real patches)")
+        for key, label in (("kid", "segmenter features"), ("kid_imagenet", "ImageNet features")):
+            if any(key in x for x in r):
+                kid, std = np.array(series(key)), np.array(series(f"{key}_std"))
+                line, = ax.plot(steps, kid, label=label)
+                ax.fill_between(steps, kid - std, kid + std, alpha=0.3, color=line.get_color())
+                if r[-1].get(f"{key}_floor") is not None:
+                    ax.axhline(r[-1][f"{key}_floor"], color=line.get_color(), ls="--", lw=0.8)
+        ax.set_title("KID vs held-out real patches (dashed: real train)")
         ax = axes[1, 2]
         ax.plot(steps, series("mean_max_prob"), label="mean max prob")
         ax.plot(steps, series("clipped_fraction"), label="clipped fraction")

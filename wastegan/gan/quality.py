@@ -13,14 +13,25 @@ and averaged over random subsets (drawn without replacement, the same size from 
 spread over subsets is reported as its standard deviation. The estimator is unbiased, so two samples
 of one distribution give values scattered around 0 (slightly negative values are normal).
 
-The features are not Inception's (nothing is downloaded): they come from a network trained here, the
-encoder of a segmenter trained on the real frames (``wastegan.seg.Segmenter``), as the global average
-of its deepest encoder stage. Unlike Inception's pool features these have no fixed range and are heavy
-tailed: for a small encoder trained on 100 frames a few images have feature norms fifty times the
+Two feature networks, both without any download:
+
+- ``imagenet`` (``ImageNetFeatures``), in the spirit of Inception-KID: the 1280-d pooled pre-logit features of
+  the ImageNet EfficientNet-Lite0 classifier installed by ``wastegan[pretrained]``, patches resized to its
+  224² input (as Inception-KID resizes to 299²). Comparable across GANs, segmenters and projects.
+- a segmenter checkpoint (``SegmenterFeatures``): the encoder of a segmenter trained on the real frames
+  (``wastegan.seg.Segmenter``), as the global average of its deepest encoder stage; tuned to this data's
+  classes, comparable only under the same checkpoint.
+
+Each KID comes with its floor (``measure_kid(floor_split="train")``): the KID between the held-out real
+patches and the real training patches under the same network, the value a generator that reproduced its
+training frames would reach, so a GAN's figure reads against what the data itself allows.
+
+The segmenter's features have no fixed range and are heavy tailed: for a small encoder trained on 100 frames a few images have feature norms fifty times the
 median, and under the cubic kernel those few pairs would dominate every estimate. So each feature
 vector is scaled to norm sqrt(d) (``normalize_features``); xᵀy/d is then the cosine similarity, the
 kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
-network's arbitrary activation scale.
+network's arbitrary activation scale. The ImageNet features are scaled the same way, so both KIDs share
+one estimator.
 
 Images enter the network as GAN training sees the real data: frames with their short side resized to
 the GAN's scale, a seeded random crop² patch and flip (generated patches as they are), normalised like
@@ -152,6 +163,54 @@ class SegmenterFeatures:
         return features
 
 
+IMAGENET_FEATURES = "imagenet"  # the name --features takes for the pretrained network
+IMAGENET_INPUT = 224            # EfficientNet-Lite0's ImageNet resolution
+
+
+class ImageNetFeatures:
+    """Pooled pre-logit features (1280-d) of the installed ImageNet EfficientNet-Lite0 classifier: uint8
+    patches -> (B, 1280), each patch resized to the network's 224² input."""
+
+    def __init__(self, batch: int = 32, weights_name: str = "efficientnet_lite0"):
+        from wastegan.pretrained import pretrained_weights
+
+        if batch < 1:
+            raise ValueError(f"feature batch must be >= 1, got {batch}")
+        self.weights = pretrained_weights(weights_name)
+        self.model = self.weights.classifier()
+        self.batch = batch
+        self.feature_dim: int | None = None
+
+    def describe(self) -> dict[str, Any]:
+        return {"network": f"ImageNet {self.weights.name} classifier ({self.weights.record()['package']})",
+                "layer": "pooled pre-logit features", "input": f"patch resized to {IMAGENET_INPUT}², [-1, 1]",
+                "weights": self.weights.record(), "feature_dim": self.feature_dim}
+
+    @torch.inference_mode()
+    def __call__(self, images: np.ndarray, image_scale: int | None = None) -> np.ndarray:
+        """(N, H, W, 3) uint8 patches -> (N, 1280); ``image_scale`` is not needed (every patch is resized)."""
+        from wastegan.seg.infer import normalize
+
+        out = []
+        for start in range(0, len(images), self.batch):
+            x = torch.from_numpy(np.ascontiguousarray(images[start:start + self.batch]))
+            x = x.permute(0, 3, 1, 2).float().div_(255.0)
+            x = F.interpolate(x, size=(IMAGENET_INPUT, IMAGENET_INPUT), mode="bilinear", align_corners=False)
+            x = normalize(x, self.weights.mean, self.weights.std)
+            pooled = self.model.forward_head(self.model.forward_features(x), pre_logits=True)
+            out.append(pooled.double().cpu().numpy())
+        features = np.concatenate(out)
+        self.feature_dim = int(features.shape[1])
+        return features
+
+
+def feature_network(features: str | os.PathLike, batch: int = 32) -> SegmenterFeatures | ImageNetFeatures:
+    """``"imagenet"`` -> ImageNetFeatures; anything else is a segmenter checkpoint -> SegmenterFeatures."""
+    if str(features) == IMAGENET_FEATURES:
+        return ImageNetFeatures(batch=batch)
+    return SegmenterFeatures(features, batch=batch)
+
+
 # --- the image sets ---------------------------------------------------------------------------------
 
 def dataset_crops(root: str | os.PathLike, split: str, scale: int, crop: int, n: int | None, seed: int,
@@ -255,22 +314,28 @@ def measure_kid(*, real_root: str | os.PathLike, features: str | os.PathLike,
                 checkpoint: str | os.PathLike | None = None, synthetic_root: str | os.PathLike | None = None,
                 real_split: str = "test", synthetic_split: str = "train", n: int | None = 1000, seed: int = 0,
                 scale: int | None = None, crop: int | None = None, n_subsets: int = DEFAULT_SUBSETS,
-                subset_size: int = DEFAULT_SUBSET_SIZE, batch: int = 32, ema: bool = True) -> dict[str, Any]:
+                subset_size: int = DEFAULT_SUBSET_SIZE, batch: int = 32, ema: bool = True,
+                floor_split: str | None = None) -> dict[str, Any]:
     """KID between patches of ROOT/real_split and a GAN checkpoint's samples or a dataset split; the result
-    dict records the feature network, scale, crop, sets and seeds."""
+    dict records the feature network (``features``: ``"imagenet"`` or a segmenter checkpoint), scale, crop,
+    sets and seeds. With ``floor_split`` (e.g. ``"train"``) it also holds ``floor``: the KID between the same
+    real patches and patches of ROOT/floor_split under the same network (module docstring)."""
     if n is not None and n < 2:
         raise ValueError(f"--n must be >= 2 for KID, got {n}")
-    net = SegmenterFeatures(features, batch=batch)
+    net = feature_network(features, batch=batch)
     fake_images, _, fake, recorded = _fake_set(checkpoint, synthetic_root, synthetic_split, n, seed, False, ema)
-    scale = scale or (recorded[0] if recorded else net.segmenter.scale)
-    crop = crop or (recorded[1] if recorded else net.segmenter.crop)
+    own = (net.segmenter.scale, net.segmenter.crop) if isinstance(net, SegmenterFeatures) else (None, None)
+    scale = scale or (recorded[0] if recorded else own[0])
+    crop = crop or (recorded[1] if recorded else own[1])
+    if scale is None or crop is None:
+        raise ValueError("KID on ImageNet features of a dataset needs --scale and --crop (or a set that records them)")
     if fake_images is None:
         fake_images = dataset_crops(synthetic_root, synthetic_split, scale, crop, n, seed + 1)
     real_images = dataset_crops(real_root, real_split, scale, crop, n, seed)
     real_features = normalize_features(net(real_images, scale))
     fake_features = normalize_features(net(fake_images, scale))
     result = kernel_inception_distance(real_features, fake_features, n_subsets, subset_size, seed)
-    return {
+    out = {
         **result,
         "definition": KID_DEFINITION,
         "feature_scaling": {"rule": "each feature vector scaled to norm sqrt(d): the kernel acts on cosine "
@@ -281,6 +346,13 @@ def measure_kid(*, real_root: str | os.PathLike, features: str | os.PathLike,
         "fake": fake,
         "features": net.describe(),
     }
+    if floor_split is not None:
+        floor_images = dataset_crops(real_root, floor_split, scale, crop, n, seed + 2)
+        floor = kernel_inception_distance(real_features, normalize_features(net(floor_images, scale)), n_subsets,
+                                          subset_size, seed)
+        out["floor"] = {**floor, "real": {"root": str(real_root), "split": floor_split},
+                        "meaning": f"KID of real {real_split} patches against real {floor_split} patches"}
+    return out
 
 
 def patch_miou(segmenter, images: np.ndarray, masks: np.ndarray) -> dict[str, Any]:

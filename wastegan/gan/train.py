@@ -191,18 +191,18 @@ class GanTrainer:
                                            kid_features, t.kid_samples)
         self.train_seconds = 0.0
         if lo.perceptual_weight > 0:
-            self.perceptual_backbone, self.vgg, self.perceptual_note = build_perceptual_backbone(
+            self.perceptual_backbone, self.perceptual_net, self.perceptual_note = build_perceptual_backbone(
                 lo.perceptual_backbone, lo.vgg16_weights)
-            if self.vgg is not None:
-                self.vgg = self.vgg.to(self.device)
+            if self.perceptual_net is not None:
+                self.perceptual_net = self.perceptual_net.to(self.device)
         else:
-            self.perceptual_backbone, self.vgg, self.perceptual_note = "none", None, "L_p: off (perceptual_weight 0)"
+            self.perceptual_backbone, self.perceptual_net, self.perceptual_note = "none", None, "L_p: off (perceptual_weight 0)"
         self.step = 0
         self.history: list[dict] = []
         self.last_losses: dict[str, float] = {}
         self.last_checkpoint_step: int | None = None
         if amp:  # bfloat16 autocast inside the networks' forwards; losses and weights stay float32
-            for module in (self.g, self.d_rgb, self.d_seg) + ((self.vgg,) if self.vgg is not None else ()):
+            for module in (self.g, self.d_rgb, self.d_seg) + ((self.perceptual_net,) if self.perceptual_net is not None else ()):
                 autocast_forward(module, self.device)
 
     # --- device, ranks ------------------------------------------------------------------------------
@@ -451,8 +451,8 @@ class GanTrainer:
                 loss_p = feature_statistics_distance(fake_features, real_features)
             else:
                 with torch.no_grad():
-                    real_vgg = self.vgg(real01)
-                loss_p = feature_statistics_distance(self.vgg(fake01), real_vgg)
+                    real_perceptual = self.perceptual_net(real01)
+                loss_p = feature_statistics_distance(self.perceptual_net(fake01), real_perceptual)
             terms["g_p"] = loss_p
             loss_g = loss_g + lo.perceptual_weight * loss_p
         if lo.sharpness_weight > 0:

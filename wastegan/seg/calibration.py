@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.classes import IGNORE_INDEX
+from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD
 
 ECE_BINS = 15
 MAX_FIT_PIXELS = 2_000_000  # a seeded subsample above this: the fit of one scalar needs far fewer
@@ -86,9 +87,11 @@ def fit_temperature_to_logits(logits: torch.Tensor, targets: torch.Tensor) -> fl
 
 
 @torch.no_grad()
-def collect_logits(model: torch.nn.Module, dataset, stride: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Logits (C, H, W) and masks (H, W) of every frame of a ``mode="full"`` dataset at its scale."""
-    from wastegan.seg.infer import IMAGENET_MEAN, IMAGENET_STD, forward_padded, normalize
+def collect_logits(model: torch.nn.Module, dataset, stride: int, mean=IMAGENET_MEAN,
+                   std=IMAGENET_STD) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Logits (C, H, W) and masks (H, W) of every frame of a ``mode="full"`` dataset at its scale, the input
+    normalised with the network's ``mean`` / ``std``."""
+    from wastegan.seg.infer import forward_padded, normalize
 
     was_training = model.training
     model.eval()
@@ -96,16 +99,17 @@ def collect_logits(model: torch.nn.Module, dataset, stride: int) -> tuple[list[t
     logits, masks = [], []
     for i in range(len(dataset)):
         item = dataset[i]
-        x = normalize(item["image"][None].to(device), IMAGENET_MEAN, IMAGENET_STD)
+        x = normalize(item["image"][None].to(device), mean, std)
         logits.append(forward_padded(model, x, stride)[0].cpu())
         masks.append(item["mask"])
     model.train(was_training)
     return logits, masks
 
 
-def fit_temperature(model: torch.nn.Module, dataset, stride: int, seed: int = 0) -> dict[str, Any]:
+def fit_temperature(model: torch.nn.Module, dataset, stride: int, seed: int = 0, mean=IMAGENET_MEAN,
+                    std=IMAGENET_STD) -> dict[str, Any]:
     """Fit T on a validation dataset; returns {temperature, nll/ece before and after, pixels}."""
-    logits, masks = collect_logits(model, dataset, stride)
+    logits, masks = collect_logits(model, dataset, stride, mean, std)
     flat = torch.cat([z.permute(1, 2, 0).reshape(-1, z.shape[0]) for z in logits])
     target = torch.cat([m.reshape(-1) for m in masks])
     keep = target != IGNORE_INDEX

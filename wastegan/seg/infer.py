@@ -27,14 +27,12 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.classes import IGNORE_INDEX
+from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD
 from wastegan.torch_files import load_torch_file
 
 CHECKPOINT_FORMAT = "wastegan-segmenter"
 CHECKPOINT_VERSION = 2
 TRAIN_STATE_FORMAT = "wastegan-segmenter-train-state"
-# ImageNet statistics: the input normalisation smp encoders are built around (and pretrained with).
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 REQUIRED_KEYS = ("arch", "encoder", "classes", "num_classes", "scale", "crop", "normalization", "state_dict")
 
 

@@ -4,8 +4,10 @@ The paper compares two heads (U-Net, DeepLabV3+) over four encoders (ResNet-50, 
 MobileNetV3-Large, MobileViTv2) — ``PAPER_MODELS`` lists the eight combinations. Any other smp encoder
 name (e.g. ``resnet18``) or timm model behind smp's ``tu-`` prefix also works (small ones serve tests).
 
-No weights are downloaded: encoders start from random initialisation (``encoder_weights=None``)
-unless a local weights file is given (``load_encoder_weights``).
+No weights are downloaded: encoders start from random initialisation (``encoder_weights=None``),
+from the ImageNet weights of an installed package (``encoder_weights="imagenet"``, ``wastegan.pretrained``:
+EfficientNet-Lite0/1/2 as ``tu-tf_efficientnet_lite0`` ...), or from a local weights file
+(``load_encoder_weights``). The input normalisation belongs to the weights (``input_normalization``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,14 @@ from typing import Any
 import torch
 from torch import nn
 
+from wastegan.pretrained import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    IMAGENET_WEIGHTS,
+    PretrainedWeights,
+    PretrainedWeightsError,
+    weights_for_encoder,
+)
 from wastegan.torch_files import load_torch_file
 
 log = logging.getLogger(__name__)
@@ -107,7 +117,8 @@ def build_model(arch: str, encoder: str, num_classes: int,
                 options: dict[str, Any] | None = None) -> nn.Module:
     """A randomly initialised smp model ``arch`` over ``encoder`` with ``num_classes`` output channels.
 
-    ``encoder_weights`` is an optional local file with encoder parameters (see ``load_encoder_weights``);
+    ``encoder_weights`` is ``"imagenet"`` (the installed ImageNet weights of the encoder,
+    ``load_pretrained_encoder``) or an optional local file with encoder parameters (``load_encoder_weights``);
     nothing is ever fetched from the network. ``options`` are extra head arguments (``head_options``).
     """
     import segmentation_models_pytorch as smp
@@ -117,11 +128,51 @@ def build_model(arch: str, encoder: str, num_classes: int,
         raise ValueError(f"num_classes must be >= 2, got {num_classes}")
     model = getattr(smp, arch)(encoder_name=encoder, encoder_weights=None, in_channels=3, classes=num_classes,
                                **(options or {}))
-    if encoder_weights is not None:
+    if encoder_weights == IMAGENET_WEIGHTS:
+        load_pretrained_encoder(model, weights_for_encoder(encoder))
+    elif encoder_weights is not None:
         load_encoder_weights(model, encoder_weights)
     else:
         log.info("encoder %s starts from random weights (no pretrained file given)", encoder)
     return model
+
+
+def input_normalization(encoder: str, encoder_weights: str | os.PathLike | None) -> tuple[tuple, tuple]:
+    """(mean, std) a network over ``encoder`` normalises its [0, 1] RGB input with: the pretrained weights'
+    own statistics for ``"imagenet"`` (EfficientNet-Lite: [-1, 1]); ImageNet mean / std otherwise, the
+    convention smp's and torchvision's encoders (and their checkpoints) use."""
+    if encoder_weights == IMAGENET_WEIGHTS:
+        weights = weights_for_encoder(canonical_encoder(encoder))
+        return tuple(weights.mean), tuple(weights.std)
+    return IMAGENET_MEAN, IMAGENET_STD
+
+
+def describe_encoder_weights(encoder: str, encoder_weights: str | os.PathLike | None) -> str:
+    """One line saying where an encoder's initial weights come from (for logs)."""
+    if encoder_weights == IMAGENET_WEIGHTS:
+        weights = weights_for_encoder(canonical_encoder(encoder))
+        return f"ImageNet ({weights.record()['package']}, {weights.path()}), input normalised to [-1, 1]"
+    if encoder_weights is None:
+        return "random initialisation (nothing is downloaded; --encoder-weights imagenet for pretrained)"
+    return f"local file {encoder_weights}"
+
+
+def load_pretrained_encoder(model: nn.Module, weights: PretrainedWeights) -> None:
+    """Fill every parameter and buffer of the smp model's timm encoder (``model.encoder.model``, a
+    features-only ``weights.timm_model``) from the installed ImageNet file; the classifier head of the file
+    is not part of the encoder. Raises PretrainedWeightsError naming any encoder tensor left unfilled."""
+    target = getattr(model.encoder, "model", None)
+    if target is None:
+        raise PretrainedWeightsError(f"{weights.name} weights need the timm encoder {weights.smp_encoder}")
+    state = weights.timm_state_dict()
+    own = target.state_dict()
+    missing = [k for k in own if k not in state or state[k].shape != own[k].shape]
+    if missing:
+        raise PretrainedWeightsError(f"{weights.path()}: the encoder's {', '.join(missing[:3])} ... "
+                                     f"({len(missing)} tensors) have no counterpart in the weights")
+    target.load_state_dict({k: state[k] for k in own})
+    log.info("encoder %s: ImageNet weights from %s (%s, %d tensors)", weights.smp_encoder, weights.path(),
+             weights.record()["package"], len(own))
 
 
 def output_stride(model: nn.Module) -> int:

@@ -23,6 +23,7 @@ import torch
 
 from wastegan.atomic import save_figure, write_text
 from wastegan.classes import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES, colorize_mask
+from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD
 
 METRICS_NAME = "metrics.jsonl"
 PLOT_NAME = "training.png"
@@ -42,9 +43,11 @@ def _pyplot():
 class SegmenterMonitor:
     """Writes metrics.jsonl / training.png / samples.png in a segmenter's run folder (rank 0 only)."""
 
-    def __init__(self, out: str | os.PathLike, val_set=None, n_samples: int = 4, split: str = "val"):
+    def __init__(self, out: str | os.PathLike, val_set=None, n_samples: int = 4, split: str = "val",
+                 mean=IMAGENET_MEAN, std=IMAGENET_STD):
         self.out = Path(out)
         self.val_set = val_set
+        self.mean, self.std = mean, std  # the network's input normalisation
         self.split = split  # how the sample frames are titled
         self.records: list[dict[str, Any]] = []
         n = len(val_set) if val_set is not None else 0
@@ -93,7 +96,7 @@ class SegmenterMonitor:
             return None
         from matplotlib.patches import Patch
 
-        from wastegan.seg.infer import IMAGENET_MEAN, IMAGENET_STD, forward_padded, normalize
+        from wastegan.seg.infer import forward_padded, normalize
 
         was_training = model.training
         model.eval()
@@ -102,7 +105,7 @@ class SegmenterMonitor:
                                  squeeze=False)
         for col, i in enumerate(self.sample_indices):
             item = self.val_set[i]
-            logits = forward_padded(model, normalize(item["image"][None].to(device), IMAGENET_MEAN, IMAGENET_STD),
+            logits = forward_padded(model, normalize(item["image"][None].to(device), self.mean, self.std),
                                     stride)
             pred = logits.argmax(1)[0].cpu().numpy().astype(np.uint8)
             image = (item["image"].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)

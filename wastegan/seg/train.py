@@ -66,8 +66,6 @@ from wastegan.distributed import DistContext, ShardedBatchSampler, current, rank
 from wastegan.seg.data import WEIGHTINGS, build_training_data
 from wastegan.seg.infer import (
     CHECKPOINT_FORMAT,
-    IMAGENET_MEAN,
-    IMAGENET_STD,
     TRAIN_STATE_FORMAT,
     CheckpointError,
     forward_padded,
@@ -76,7 +74,15 @@ from wastegan.seg.infer import (
     read_checkpoint,
 )
 from wastegan.seg.metrics import ConfusionMatrix
-from wastegan.seg.models import build_model, canonical_arch, canonical_encoder, head_options, output_stride
+from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD, IMAGENET_WEIGHTS, PRETRAINED, weights_for_encoder
+from wastegan.seg.models import (
+    build_model,
+    canonical_arch,
+    canonical_encoder,
+    head_options,
+    input_normalization,
+    output_stride,
+)
 from wastegan.seg.monitor import SegmenterMonitor
 
 log = logging.getLogger(__name__)
@@ -117,7 +123,12 @@ class TrainConfig:
     augment: bool = True
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
-    encoder_weights: str | None = None  # local file; None = random init (no download)
+    # "imagenet": the installed ImageNet weights of the encoder (wastegan.pretrained; EfficientNet-Lite as
+    # tu-tf_efficientnet_lite0/1/2); a path: a local file; None = random init. Nothing is downloaded.
+    encoder_weights: str | None = None
+    # the encoder's learning rate is lr x this (a pretrained encoder is usually fine-tuned more gently
+    # than the randomly initialised decoder learns); the OneCycle schedule scales both alike
+    encoder_lr_scale: float = 1.0
 
     def validate(self) -> TrainConfig:
         self.arch, self.encoder = canonical_arch(self.arch), canonical_encoder(self.encoder)
@@ -148,6 +159,10 @@ class TrainConfig:
             self.atrous_rates = tuple(options["decoder_atrous_rates"])
         if isinstance(self.decoder_channels, (list, tuple)):
             self.decoder_channels = tuple(options["decoder_channels"])
+        if not self.encoder_lr_scale > 0:
+            raise ValueError(f"encoder_lr_scale must be > 0, got {self.encoder_lr_scale}")
+        if self.encoder_weights == IMAGENET_WEIGHTS:
+            weights_for_encoder(self.encoder)  # refuses an encoder without installed ImageNet weights
         if self.epoch_size not in EPOCH_SIZES:
             raise ValueError(f"epoch_size must be one of {', '.join(EPOCH_SIZES)}, got {self.epoch_size!r}")
         if self.class_weighting not in WEIGHTINGS:
@@ -161,15 +176,20 @@ class TrainConfig:
 
     def for_model(self, arch: str, encoder: str) -> TrainConfig:
         """The same recipe for another network. Head options (``atrous_rates``, ``decoder_channels``) belong
-        to the network they were chosen for, so they are dropped when the head or the encoder changes."""
+        to the network they were chosen for, so they are dropped when the head or the encoder changes; so are
+        encoder weights, except ``imagenet`` where the new encoder has installed ImageNet weights too."""
         arch, encoder = canonical_arch(arch), canonical_encoder(encoder)
         if (arch, encoder) == (self.arch, self.encoder):
             return dataclasses.replace(self)
-        return dataclasses.replace(self, arch=arch, encoder=encoder, atrous_rates=None,
-                                   decoder_channels=None).validate()
+        weights = None  # a weights file belongs to its encoder; "imagenet" carries over where it exists
+        if self.encoder_weights == IMAGENET_WEIGHTS and encoder in PRETRAINED_ENCODERS:
+            weights = IMAGENET_WEIGHTS
+        return dataclasses.replace(self, arch=arch, encoder=encoder, atrous_rates=None, decoder_channels=None,
+                                   encoder_weights=weights).validate()
 
 
 REGION_LOSSES = ("none", "dice", "lovasz")
+PRETRAINED_ENCODERS = frozenset(w.smp_encoder for w in PRETRAINED.values())
 EPOCH_SIZES = ("all", "real")
 
 
@@ -217,7 +237,8 @@ def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> Trai
             raise ValueError(f"unknown preset {preset!r}; expected one of {', '.join(preset_names())} or a YAML file")
     given = {k: v for k, v in overrides.items() if v is not None}
     model = {k: given.pop(k) for k in ("arch", "encoder") if k in given}
-    head = {k: given.pop(k) for k in ("atrous_rates", "decoder_channels") if model and k in given}
+    # options that belong to the network given with it (the weights are checked against the new encoder)
+    head = {k: given.pop(k) for k in ("atrous_rates", "decoder_channels", "encoder_weights") if model and k in given}
     cfg = load_yaml(TrainConfig, path, given)
     if model:
         cfg = dataclasses.replace(cfg.validate().for_model(model.get("arch", cfg.arch),
@@ -369,6 +390,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
     torch.manual_seed(cfg.seed)
     model_options = head_options(cfg.arch, cfg.atrous_rates, cfg.decoder_channels)
     model = build_model(cfg.arch, cfg.encoder, NUM_CLASSES, cfg.encoder_weights, options=model_options)
+    mean, std = input_normalization(cfg.encoder, cfg.encoder_weights)
     if init_from is not None and not has_state:
         _load_init(model, Path(init_from), cfg)
     model = model.to(device)
@@ -407,8 +429,13 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             torch.manual_seed(rank_seed(cfg.seed, dist.rank))
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None,
                                                         find_unused_parameters=_has_unused_parameters(model, cfg.crop))
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=cfg.epochs * steps_per_epoch,
+    encoder_params = list(model.encoder.parameters())
+    encoder_ids = {id(p) for p in encoder_params}
+    groups = [{"params": encoder_params, "lr": cfg.lr * cfg.encoder_lr_scale},
+              {"params": [p for p in model.parameters() if id(p) not in encoder_ids], "lr": cfg.lr}]
+    optimizer = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups],
+                                                    total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
     criterion = SegmentationLoss(torch.from_numpy(data.weights).to(device), cfg.region_loss, cfg.region_loss_weight)
     best = BestWeights()
@@ -446,6 +473,8 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                  "val_split": "val" if val_set else None},
         "seed": cfg.seed,
         "config": to_dict(cfg),
+        "encoder_init": (weights_for_encoder(cfg.encoder).record() if cfg.encoder_weights == IMAGENET_WEIGHTS
+                         else {"weights": cfg.encoder_weights or "random"}),
         "created_by": f"wastegan {__version__}",
     }
 
@@ -453,10 +482,10 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         extra = {**provenance, "epoch": best.epoch, "val_miou": best.score}
         torch_save(out / "best.pt", make_checkpoint(best.state, arch=cfg.arch, encoder=cfg.encoder,
                                                     classes=CLASS_NAMES, scale=cfg.scale, crop=cfg.crop,
-                                                    output_stride=stride, provenance=extra,
+                                                    output_stride=stride, mean=mean, std=std, provenance=extra,
                                                     calibration=calibration, model_options=model_options))
 
-    monitor = SegmenterMonitor(out, val_set) if main else None
+    monitor = SegmenterMonitor(out, val_set, mean=mean, std=std) if main else None
     if main:
         monitor.restore(history)
     epochs = tqdm(range(start_epoch, cfg.epochs), desc=f"train {out.name}", unit="epoch", initial=start_epoch,
@@ -474,7 +503,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             # with W > 1 every rank takes part in every step (an all-ignore share adds a zero gradient)
             if labeled or dist.enabled:
                 with torch.autocast(device.type, dtype=AMP_DTYPE, enabled=amp):
-                    logits = net(normalize(images, IMAGENET_MEAN, IMAGENET_STD))
+                    logits = net(normalize(images, mean, std))
                 loss = criterion(logits.float(), masks) if labeled else logits.float().sum() * 0.0
                 value = dist.mean_floats({"loss": loss.item()}, device)["loss"] if dist.enabled else None
                 if not (torch.isfinite(loss) if value is None else math.isfinite(value)):
@@ -485,7 +514,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                 optimizer.step()
                 losses.append(loss.item() if value is None else value)
             scheduler.step()  # also on an all-ignore batch, so the schedule length stays exact
-        val = validate(model, val_set, stride) if val_set is not None else None
+        val = validate(model, val_set, stride, mean, std) if val_set is not None else None
         val_miou = val["miou"] if val is not None else None
         improved = best.offer(val_miou, model, epoch + 1) if main else False
         entry = {"epoch": epoch + 1, "loss": sum(losses) / max(len(losses), 1), "val_miou": val_miou,
@@ -526,7 +555,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             calibration = existing  # a resumed, finished run: already calibrated
         else:
             model.load_state_dict(best.state)
-            calibration = {**fit_temperature(model, val_set, stride), "epoch": best.epoch}
+            calibration = {**fit_temperature(model, val_set, stride, mean=mean, std=std), "epoch": best.epoch}
             write_best(calibration)
             if progress:
                 tqdm.write(f"temperature {calibration['temperature']:.3f} fitted on val: ECE "
