@@ -196,13 +196,15 @@ class GanTrainer:
             if self.perceptual_net is not None:
                 self.perceptual_net = self.perceptual_net.to(self.device)
         else:
-            self.perceptual_backbone, self.perceptual_net, self.perceptual_note = "none", None, "L_p: off (perceptual_weight 0)"
+            self.perceptual_backbone, self.perceptual_net = "none", None
+            self.perceptual_note = "L_p: off (perceptual_weight 0)"
         self.step = 0
         self.history: list[dict] = []
         self.last_losses: dict[str, float] = {}
         self.last_checkpoint_step: int | None = None
         if amp:  # bfloat16 autocast inside the networks' forwards; losses and weights stay float32
-            for module in (self.g, self.d_rgb, self.d_seg) + ((self.perceptual_net,) if self.perceptual_net is not None else ()):
+            frozen = (self.perceptual_net,) if self.perceptual_net is not None else ()
+            for module in (self.g, self.d_rgb, self.d_seg) + frozen:
                 autocast_forward(module, self.device)
 
     # --- device, ranks ------------------------------------------------------------------------------

@@ -63,6 +63,7 @@ from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
 from wastegan.data.loader import FOCUS_BALANCES
 from wastegan.device import AMP_DTYPE, check_amp, resolve_device, rng_states, set_rng_states
 from wastegan.distributed import DistContext, ShardedBatchSampler, current, rank_seed
+from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD, IMAGENET_WEIGHTS, PRETRAINED, weights_for_encoder
 from wastegan.seg.data import WEIGHTINGS, build_training_data
 from wastegan.seg.infer import (
     CHECKPOINT_FORMAT,
@@ -74,7 +75,6 @@ from wastegan.seg.infer import (
     read_checkpoint,
 )
 from wastegan.seg.metrics import ConfusionMatrix
-from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD, IMAGENET_WEIGHTS, PRETRAINED, weights_for_encoder
 from wastegan.seg.models import (
     build_model,
     canonical_arch,
