@@ -28,8 +28,8 @@ training frames would reach, so a GAN's figure reads against what the data itsel
 
 The segmenter's features have no fixed range and are heavy tailed: for a small encoder trained on 100
 frames a few images have feature norms fifty times the median, and under the cubic kernel those few
-pairs would dominate every estimate. So each feature vector is scaled to norm sqrt(d) (``normalize_features``); xᵀy/d is then the cosine similarity, the
-kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
+pairs would dominate every estimate. So each feature vector is scaled to norm sqrt(d)
+(``normalize_features``); xᵀy/d is then the cosine similarity, the kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
 network's arbitrary activation scale. The ImageNet features are scaled the same way, so both KIDs share
 one estimator.
 
