@@ -26,12 +26,12 @@ Each KID comes with its floor (``measure_kid(floor_split="train")``): the KID be
 patches and the real training patches under the same network, the value a generator that reproduced its
 training frames would reach, so a GAN's figure reads against what the data itself allows.
 
-The segmenter's features have no fixed range and are heavy tailed: for a small encoder trained on 100
-frames a few images have feature norms fifty times the median, and under the cubic kernel those few
-pairs would dominate every estimate. So each feature vector is scaled to norm sqrt(d)
-(``normalize_features``); xᵀy/d is then the cosine similarity, the kernel is bounded (0 <= k <= 8), and KID depends on the direction of the features, not on the
-network's arbitrary activation scale. The ImageNet features are scaled the same way, so both KIDs share
-one estimator.
+The segmenter's features have no fixed range and are heavy tailed: for a small encoder trained on 100 frames
+a few images have feature norms fifty times the median, and under the cubic kernel those few pairs would
+dominate every estimate. So each feature vector is scaled to norm sqrt(d) (``normalize_features``); xᵀy/d is
+then the cosine similarity, the kernel is bounded (0 <= k <= 8), and KID depends on the direction of the
+features, not on the network's arbitrary activation scale. The ImageNet features are scaled the same way, so
+both KIDs share one estimator.
 
 Images enter the network as GAN training sees the real data: frames with their short side resized to
 the GAN's scale, a seeded random crop² patch and flip (generated patches as they are), normalised like
