@@ -121,6 +121,7 @@ class TrainConfig:
     atrous_rates: tuple[int, int, int] | None = None  # DeepLabV3+ ASPP dilations (None = smp's 12, 24, 36)
     decoder_channels: int | tuple[int, ...] | None = None  # decoder width(s) (None = smp's; models.head_options)
     augment: bool = True
+    photometric: str = "mild"        # colour policy of the augmentation (PHOTOMETRIC_POLICIES)
     calibrate: bool = True           # fit a softmax temperature on the val split after training
     seed: int = 0
     # "imagenet": the installed ImageNet weights of the encoder (wastegan.pretrained; EfficientNet-Lite as
@@ -163,6 +164,8 @@ class TrainConfig:
             raise ValueError(f"encoder_lr_scale must be > 0, got {self.encoder_lr_scale}")
         if self.encoder_weights == IMAGENET_WEIGHTS:
             weights_for_encoder(self.encoder)  # refuses an encoder without installed ImageNet weights
+        if self.photometric not in PHOTOMETRIC_POLICIES:
+            raise ValueError(f"photometric must be one of {', '.join(PHOTOMETRIC_POLICIES)}, got {self.photometric!r}")
         if self.epoch_size not in EPOCH_SIZES:
             raise ValueError(f"epoch_size must be one of {', '.join(EPOCH_SIZES)}, got {self.epoch_size!r}")
         if self.class_weighting not in WEIGHTINGS:
@@ -246,22 +249,70 @@ def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> Trai
     return cfg.validate()
 
 
-def augment_batch(images: torch.Tensor, masks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Augmentation on a batch (B, 3, H, W) in [0, 1] / (B, H, W): vertical flip (p = 0.5),
-    brightness x U(0.8, 1.2), contrast about the image mean x U(0.8, 1.2), saturation about the pixel's
-    grey value x U(0.7, 1.3). Uses torch's global RNG."""
+@dataclasses.dataclass(frozen=True)
+class PhotometricPolicy:
+    """Colour augmentation of a training batch: per image, brightness x U(1 - b, 1 + b), contrast about the
+    image mean x U(1 - c, 1 + c), saturation about the pixel's grey value x U(1 - s, 1 + s), and optionally
+    a per-channel gain U(1 - w, 1 + w) (white balance: another light's colour), a gamma U(1/g, g) (another
+    camera's response), additive Gaussian noise of std U(0, n), and a 3x3 Gaussian blur with probability
+    ``blur_prob`` (a softer lens). Each draw uses torch's global RNG, so a seed fixes the whole run."""
+
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.3
+    white_balance: float = 0.0
+    gamma: float = 1.0
+    noise: float = 0.0
+    blur_prob: float = 0.0
+
+    def __call__(self, images: torch.Tensor) -> torch.Tensor:
+        b = images.shape[0]
+
+        def factors(spread: float) -> torch.Tensor:
+            return torch.empty(b, 1, 1, 1).uniform_(1.0 - spread, 1.0 + spread)
+
+        brightness, contrast, saturation = factors(self.brightness), factors(self.contrast), factors(self.saturation)
+        mean = images.mean(dim=(1, 2, 3), keepdim=True)
+        images = ((images - mean) * contrast + mean) * brightness
+        grey = images.mean(dim=1, keepdim=True)
+        images = ((images - grey) * saturation + grey).clamp(0.0, 1.0)
+        if self.white_balance > 0:
+            images = images * torch.empty(b, 3, 1, 1).uniform_(1.0 - self.white_balance, 1.0 + self.white_balance)
+        if self.gamma > 1.0:
+            log_gamma = torch.empty(b, 1, 1, 1).uniform_(-math.log(self.gamma), math.log(self.gamma))
+            images = images.clamp(0.0, 1.0).pow(log_gamma.exp())
+        if self.noise > 0:
+            images = images + torch.randn_like(images) * torch.empty(b, 1, 1, 1).uniform_(0.0, self.noise)
+        if self.blur_prob > 0:
+            blur = torch.rand(b) < self.blur_prob
+            if blur.any():
+                kernel = torch.tensor([1.0, 2.0, 1.0])
+                kernel = (kernel[:, None] * kernel[None, :] / 16.0).expand(3, 1, 3, 3).to(images)
+                padded = torch.nn.functional.pad(images[blur], (1, 1, 1, 1), mode="replicate")
+                images = images.clone()
+                images[blur] = torch.nn.functional.conv2d(padded, kernel, groups=3)
+        return images.clamp_(0.0, 1.0)
+
+
+# "mild": the former default; "strong": also another light's colour, another camera's response, noise and blur
+# (robustness to a cell's camera and light without any of its frames in training)
+PHOTOMETRIC_POLICIES = {
+    "mild": PhotometricPolicy(),
+    "strong": PhotometricPolicy(brightness=0.4, contrast=0.3, saturation=0.4, white_balance=0.15, gamma=1.4,
+                                noise=0.03, blur_prob=0.3),
+}
+
+
+def augment_batch(images: torch.Tensor, masks: torch.Tensor,
+                  photometric: PhotometricPolicy = PHOTOMETRIC_POLICIES["mild"]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Augmentation on a batch (B, 3, H, W) in [0, 1] / (B, H, W): vertical flip (p = 0.5), then the colour
+    policy (``PhotometricPolicy``; the default draws exactly what this function drew before policies
+    existed). Uses torch's global RNG."""
     b = images.shape[0]
     flip = torch.rand(b) < 0.5
     images, masks = images.clone(), masks.clone()
     images[flip], masks[flip] = images[flip].flip(-2), masks[flip].flip(-2)
-    brightness = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
-    contrast = torch.empty(b, 1, 1, 1).uniform_(0.8, 1.2)
-    saturation = torch.empty(b, 1, 1, 1).uniform_(0.7, 1.3)
-    mean = images.mean(dim=(1, 2, 3), keepdim=True)
-    images = ((images - mean) * contrast + mean) * brightness
-    grey = images.mean(dim=1, keepdim=True)
-    images = (images - grey) * saturation + grey
-    return images.clamp_(0.0, 1.0), masks
+    return photometric(images), masks
 
 
 class BestWeights:
@@ -497,7 +548,7 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         for batch in tqdm(loader, desc=f"epoch {epoch + 1}", leave=False, disable=not progress):
             images, masks = batch["image"], batch["mask"]
             if cfg.augment:
-                images, masks = augment_batch(images, masks)
+                images, masks = augment_batch(images, masks, PHOTOMETRIC_POLICIES[cfg.photometric])
             images, masks = images.to(device), masks.to(device)
             labeled = (masks != IGNORE_INDEX).any()
             # with W > 1 every rank takes part in every step (an all-ignore share adds a zero gradient)
