@@ -264,7 +264,8 @@ def add_application(builder, station: SortingStation, *, segmenter="oracle", gra
 
     defaults = {
         "segmenter": lambda st: segmenter_system(segmenter, st),
-        "grasp_selector": lambda st: GraspSelectorSystem(st.spec.camera, grasp_params, seal=config.seal_model()),
+        "grasp_selector": lambda st: GraspSelectorSystem(st.spec.camera, grasp_params, seal=config.seal_model(),
+                                                         workspace=st.pick_workspace(grasp_params)),
         "suction": lambda st: SuctionSystem(st.plant, st.cup, robot_models=[st.ur5.model]),
         "planner": planner,
     }

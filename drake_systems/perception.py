@@ -17,7 +17,8 @@ segmenter is never connected to the label image, and a user's own segmenter Leaf
 
 ``GraspSelectorSystem``: labels, logits, depth image and the camera pose in; the ``GraspResult`` of
 ``wastegan.grasp.select_grasps`` out (intrinsics from the cell's ``PinholeCamera``, pose from the
-sensor's ``body_pose_in_world`` port; ``seal``, the cup's ``SealModel``, for the seal-aware choice).
+sensor's ``body_pose_in_world`` port; ``seal``, the cup's ``SealModel``, for the seal-aware choice;
+``workspace``, the station's pick bin volume, for the workspace gate).
 
 All compute lazily in a Drake cache entry that depends only on their inputs: the network runs when
 someone asks for the output after the inputs changed, i.e. once per observation when the planner
@@ -133,13 +134,14 @@ class OracleSegmenterSystem(_SegmenterBase):
 class GraspSelectorSystem(LeafSystem):
     """``select_grasps`` as a LeafSystem (inputs: labels, logits, depth_image, camera_pose)."""
 
-    def __init__(self, camera: PinholeCamera, params, seal=None):
+    def __init__(self, camera: PinholeCamera, params, seal=None, workspace=None):
         super().__init__()
         from wastegan.grasp import GraspResult
 
         self._camera = camera
         self._params = params
         self._seal = seal  # the cup's SealModel, for GraspParams(choice="seal")
+        self._workspace = workspace  # the pick volume (wastegan.grasp.Workspace): the gate, when params ask
         h, w = camera.height, camera.width
         self._labels = self.DeclareAbstractInputPort("labels", AbstractValue.Make(np.zeros((h, w), np.uint8)))
         self._logits = self.DeclareAbstractInputPort("logits", AbstractValue.Make(None))
@@ -168,7 +170,8 @@ class GraspSelectorSystem(LeafSystem):
         depth = np.array(self._depth.Eval(context).data[..., 0], dtype=np.float32)
         camera = self.camera_at(self._pose.Eval(context))
         start = time.perf_counter()
-        result = select_grasps(labels, logits, depth, camera, self._params, seal=self._seal)
+        result = select_grasps(labels, logits, depth, camera, self._params, seal=self._seal,
+                               workspace=self._workspace)
         self.last_seconds = time.perf_counter() - start
         self.evaluations += 1
         value.set_value(result)

@@ -62,6 +62,8 @@ from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
+from wastegan.grasp.workspace import Workspace
+
 from drake_systems.camera import add_rgbd_sensor, render_images
 from drake_systems.cell_config import PlaceBinConfig, SortingCellConfig, sample_trial_scene
 from drake_systems.depth_model import KinectDepthSystem, KinectV2Params, material_dropout
@@ -206,6 +208,14 @@ class SortingStation(Diagram):
 
     def place_target(self) -> np.ndarray:
         return place_target(self.config)
+
+    def pick_workspace(self, grasp_params) -> Workspace:
+        """The pick volume the grasp selector gates candidates with: the work bin's inner volume (the
+        belt's work area where the surface has no walls), from the scene's own surface geometry, with the
+        gate's height and margin from ``grasp_params`` (``wastegan.grasp.workspace``)."""
+        surface = self.spec.surface
+        return Workspace.for_bin(surface.work_center, surface.work_size, surface.height, surface.wall_height,
+                                 grasp_params)
 
     def in_place_bin(self, p_W: np.ndarray) -> bool:
         return in_place_bin(self.config, p_W)

@@ -8,14 +8,17 @@
 
 from wastegan.grasp.overlay import draw_overlay
 from wastegan.grasp.params import GraspParams
+from wastegan.grasp.workspace import Workspace
 from wastegan.grasp.select import (
     BELOW_THRESHOLD,
     INVALID_INPUT,
     NO_CONTAMINANT,
     NO_SEALABLE,
     NO_VALID_DEPTH,
+    OUTSIDE_WORKSPACE,
     REASONS,
     TOO_SMALL,
+    TOO_TILTED,
     Candidate,
     ErodedRegion,
     GraspResult,
@@ -24,6 +27,7 @@ from wastegan.grasp.select import (
 )
 
 __all__ = [
-    "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_SEALABLE", "NO_VALID_DEPTH", "REASONS", "TOO_SMALL",
-    "Candidate", "ErodedRegion", "GraspParams", "GraspResult", "SuctionGrasp", "draw_overlay", "select_grasps",
+    "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_SEALABLE", "NO_VALID_DEPTH", "OUTSIDE_WORKSPACE",
+    "REASONS", "TOO_SMALL", "TOO_TILTED", "Candidate", "ErodedRegion", "GraspParams", "GraspResult",
+    "SuctionGrasp", "Workspace", "draw_overlay", "select_grasps",
 ]

@@ -51,6 +51,13 @@ class GraspParams:
                        from the vertical are rejected (near-horizontal approaches on walls and edges).
     seal_min_valid_share  with choice "seal": share of the cup disk's pixels that must hold a valid
                        depth reading (sensors leave holes) for a point to be scored.
+    workspace_gate     when the caller gives the pick ``Workspace`` (the cell does: its bin), grasps come only
+                       from pixels whose depth deprojects inside it (``wastegan.grasp.workspace``), and with
+                       choice "erosion" a point whose surface normal is tilted beyond
+                       ``max_approach_tilt_deg`` from the vertical is passed over for the next one before
+                       any IK sees it. False: every pixel is a candidate (the frame as the segmenter saw it).
+    min_height_m       the gate's height above the bin floor a point must reach (metres).
+    wall_margin_m      the gate's inset from the bin walls (metres).
     """
 
     cup_radius_m: float = 0.015
@@ -71,6 +78,9 @@ class GraspParams:
     seal_candidates: int = 40
     max_approach_tilt_deg: float = 40.0
     seal_min_valid_share: float = 0.6
+    workspace_gate: bool = True
+    min_height_m: float = 0.003
+    wall_margin_m: float = 0.01
 
     def __post_init__(self) -> None:
         # Normalise YAML/CLI spellings (lists, ints for floats) before checking.
@@ -110,8 +120,13 @@ class GraspParams:
         _finite(self, "seal_min_valid_share", minimum=0.0)
         if not float(self.seal_min_valid_share) <= 1.0:
             _bad(self, "seal_min_valid_share", "a share in [0, 1]")
+        if not isinstance(self.workspace_gate, bool):
+            _bad(self, "workspace_gate", "true or false")
+        _finite(self, "min_height_m", minimum=0.0)
+        _finite(self, "wall_margin_m", minimum=0.0)
         for name in ("cup_radius_m", "threshold", "nominal_depth_m", "fallback_radius_px",
-                     "approach_offset_m", "descend_offset_m", "max_approach_tilt_deg", "seal_min_valid_share"):
+                     "approach_offset_m", "descend_offset_m", "max_approach_tilt_deg", "seal_min_valid_share",
+                     "min_height_m", "wall_margin_m"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
     @classmethod

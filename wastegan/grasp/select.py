@@ -2,6 +2,8 @@
 
 The pipeline (paper Sec. "Grasp Point Inference", plus the 3-D pose):
 
+0. with a pick ``Workspace`` (``wastegan.grasp.workspace``; the cell passes its bin) and
+   ``params.workspace_gate``: pixels whose depth does not deproject inside it become background;
 1. components of every pickable class (``components``), ignoring those under ``min_area_px``;
 2. cup radius per component, r_px = f * cup_radius_m / z with z the median valid depth over it;
 3. disk erosion by r_px, then each surviving cluster reduced to one point (``erosion`` as written,
@@ -10,7 +12,8 @@ The pipeline (paper Sec. "Grasp Point Inference", plus the 3-D pose):
    points below ``threshold`` are dropped; the rest are ranked by score, then clearance, then (v, u);
 5. the top_k points are deprojected, with the normal from a robust plane fit (``deproject``) to the
    object's valid depth pixels around the point (holes skipped; a window with less than
-   ``min_valid_depth_share`` of them valid grows, else the point has no 3-D pose).
+   ``min_valid_depth_share`` of them valid grows, else the point has no 3-D pose); with the gate, a
+   point whose normal is tilted beyond ``max_approach_tilt_deg`` from the vertical is passed over.
 
 With ``GraspParams(choice="seal")`` step 4-5 differ: points sampled across every eroded region are
 scored by the seal a cup would make there (``wastegan.grasp.seal``, given the cup's ``SealModel``),
@@ -36,6 +39,7 @@ from wastegan.grasp.deproject import surface_pose, valid_depth
 from wastegan.grasp.erosion import reference_cluster_points
 from wastegan.grasp.fast import fast_cluster_points
 from wastegan.grasp.params import GraspParams
+from wastegan.grasp.workspace import Workspace
 
 NO_CONTAMINANT = "no_contaminant"
 TOO_SMALL = "too_small"
@@ -43,7 +47,16 @@ BELOW_THRESHOLD = "below_threshold"
 NO_VALID_DEPTH = "no_valid_depth"
 INVALID_INPUT = "invalid_input"
 NO_SEALABLE = "no_sealable"  # seal-aware choice: every candidate's predicted seal or tilt is out of bounds
-REASONS = (NO_CONTAMINANT, TOO_SMALL, BELOW_THRESHOLD, NO_VALID_DEPTH, INVALID_INPUT, NO_SEALABLE)
+OUTSIDE_WORKSPACE = "outside_workspace"  # every pickable pixel lies outside the pick workspace (bin floor, walls...)
+TOO_TILTED = "too_tilted"  # every point's surface faces further from the vertical than the approach allows
+REASONS = (NO_CONTAMINANT, TOO_SMALL, BELOW_THRESHOLD, NO_VALID_DEPTH, INVALID_INPUT, NO_SEALABLE,
+           OUTSIDE_WORKSPACE, TOO_TILTED)
+
+
+def tilt_deg(normal_W: np.ndarray) -> float:
+    """Angle (degrees) between a surface normal and the world's vertical +z."""
+    n = np.asarray(normal_W, dtype=float)
+    return float(np.degrees(np.arccos(np.clip(n[2] / max(np.linalg.norm(n), 1e-12), -1.0, 1.0))))
 
 
 def _vec(a: np.ndarray | None) -> list[float] | None:
@@ -82,7 +95,8 @@ class Candidate:
     """A point that survived the cup erosion, and what became of it.
 
     status: "grasp" (returned), "ranked" (passed, but top_k grasps were found before it),
-    "below_threshold", or "no_valid_depth" (no depth reading to place it in 3-D).
+    "below_threshold", "no_valid_depth" (no depth reading to place it in 3-D), or "tilted" (its surface
+    faces further from the vertical than the approach allows; with the workspace gate).
     """
 
     pixel: tuple[int, int]
@@ -221,11 +235,17 @@ def _detail(counts: dict[str, int], params: GraspParams, best_rejected: float | 
                      + (f" (best {best_rejected:.3g})" if best_rejected is not None else ""))
     if counts["no_depth_at_point"]:
         parts.append(f"{counts['no_depth_at_point']} point(s) without depth around them")
+    if counts["tilted"]:
+        parts.append(f"{counts['tilted']} point(s) on surfaces tilted over {params.max_approach_tilt_deg:g} deg")
+    if counts["outside_workspace_px"]:
+        parts.append(f"{counts['outside_workspace_px']} pickable-class pixel(s) outside the pick workspace")
     return "; ".join(parts)
 
 
 def _final_reason(counts: dict[str, int]) -> str:
     """The reason of the latest pipeline stage that some object reached."""
+    if counts["tilted"]:
+        return TOO_TILTED
     if counts["no_depth_at_point"]:
         return NO_VALID_DEPTH
     if counts["below_threshold"]:
@@ -240,13 +260,15 @@ def _final_reason(counts: dict[str, int]) -> str:
 
 
 def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarray | None,
-                  camera: PinholeCamera | None, params: GraspParams | None = None, seal=None) -> GraspResult:
+                  camera: PinholeCamera | None, params: GraspParams | None = None, seal=None,
+                  workspace: Workspace | None = None) -> GraspResult:
     """Suction grasps for one frame, best first (see the module docstring).
 
     labels (H, W) uint8 class ids; logits (C, H, W) float or None for ground truth (scores 1.0);
     depth (H, W) metres with NaN/inf/<=0 invalid, or None; camera the PinholeCamera of the frame, or None.
     Without depth or camera the grasps are pixel-level only (point_W etc. None, ``has_3d`` False).
     ``seal`` (a ``wastegan.grasp.seal.SealModel``) is needed with ``params.choice == "seal"``.
+    ``workspace``: the pick volume (step 0); used with depth, a camera and ``params.workspace_gate``.
     """
     params = params or GraspParams()
     problem = _check_inputs(labels, logits, depth, camera, params)
@@ -257,7 +279,13 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     labels = labels.astype(np.uint8, copy=False)
     has_3d = depth is not None and camera is not None
     counts = dict.fromkeys(("components", "small_components", "no_depth_components", "cup_too_large",
-                            "below_threshold", "no_depth_at_point"), 0)
+                            "below_threshold", "no_depth_at_point", "tilted", "outside_workspace_px"), 0)
+    gated = workspace is not None and has_3d and params.workspace_gate
+    if gated:
+        pickable = np.isin(labels, params.classes)
+        inside = workspace.pixel_mask(depth, camera)
+        counts["outside_workspace_px"] = int(np.count_nonzero(pickable & ~inside))
+        labels = np.where(inside, labels, 0).astype(np.uint8)
 
     if params.method == "fast":
         comps, counts["small_components"] = components_fast(labels, params.classes, params.min_area_px)
@@ -271,6 +299,10 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     counts["components"] = len(comps) + counts["small_components"]
     if counts["components"] == 0:
         names = ", ".join(CLASS_NAMES[c] for c in params.classes)
+        if counts["outside_workspace_px"]:
+            return _no_grasp(OUTSIDE_WORKSPACE, f"{counts['outside_workspace_px']} pixel(s) of the pickable "
+                             f"classes ({names}), all outside the pick workspace (bin floor, walls, cell)",
+                             has_3d=has_3d, counts=counts)
         return _no_grasp(NO_CONTAMINANT, f"no pixel of the pickable classes ({names})", has_3d=has_3d,
                          counts=counts)
 
@@ -322,6 +354,10 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
             if pose is None:
                 counts["no_depth_at_point"] += 1
                 candidates.append(dataclasses.replace(cand, status="no_valid_depth"))
+                continue
+            if gated and tilt_deg(pose.normal_W) > params.max_approach_tilt_deg:
+                counts["tilted"] += 1
+                candidates.append(dataclasses.replace(cand, status="tilted"))
                 continue
             grasp = SuctionGrasp((u, v), cand.class_id, cand.score, pose.point_W, pose.normal_W, -pose.normal_W,
                                  cand.radius_px, cand.clearance_px, pose.normal_source)
