@@ -370,6 +370,28 @@ class SortingTrial:
             self.wait_for_rest(simulator)
         return np.asarray(trace_t), np.asarray(trace_q).reshape(-1, 6)
 
+    def _what_is_at(self, grasp, grasp_object: int | None) -> str:
+        """What a grasp point lies on, from the ground truth: an object (paper or another one) by its
+        instance at the pixel, else the static cell by where the 3-D point is (bin floor, wall, outside)."""
+        if grasp_object is not None:
+            class_id = self.spec.objects[grasp_object].class_id
+            what = "paper" if class_id == BACKGROUND else f"another object ({CLASS_NAMES[class_id]})"
+            return f"{what}, object {grasp_object}"
+        if grasp.point_W is None:
+            return "no object (no 3-D point to say which part of the cell)"
+        surface = self.spec.surface
+        x, y, z = (float(c) for c in grasp.point_W)
+        offset = np.abs(np.array([x, y]) - np.asarray(surface.work_center, float))
+        half = np.asarray(surface.work_size, float) / 2.0
+        inside = bool((offset < half).all())
+        within_walls = surface.wall_height > 0 and bool((offset < half + surface.wall_thickness + 0.01).all())
+        where = f"at {x:.3f}, {y:.3f}, {z:.3f} m"
+        if inside and z < surface.height + 0.01:
+            return f"the bin floor ({where})"
+        if inside or within_walls:
+            return f"a bin wall ({where})"
+        return f"the table or cell outside the bin ({where})"
+
     def judge(self, simulator, observation: Observation, seed: int | None = None,
               contaminant_class: int | None = None, paper_only: bool | None = None) -> TrialRecord:
         """Step 4: the TrialRecord of the attempt in the simulator's current state (timings: what the
@@ -411,6 +433,14 @@ class SortingTrial:
                 f"on {'object ' + str(grasp_object) if grasp_object is not None else 'no object'}; {what}")
         elif success:
             category = detail = None
+        elif grasp is not None and grasp_object != contaminant:
+            # perception chose a point off the contaminant: whatever planning or suction made of it, the
+            # attempt was lost at perception (the planner's or cup's own verdict stays in the detail)
+            after = f"; then {category}: {detail}" if category else ""
+            category, detail = Failure.GRASP_OFF_TARGET.value, (
+                f"grasp at pixel {tuple(int(x) for x in grasp.pixel)} predicted {CLASS_NAMES[int(grasp.class_id)]} "
+                f"on {self._what_is_at(grasp, grasp_object)}; the contaminant is object {contaminant} "
+                f"({CLASS_NAMES[target_class]}){after}")
         elif category is None and not memory.finished:
             category, detail = Failure.OUT_OF_TIME.value, f"in phase {phase} after {self.config.max_trial_time:g} s"
         elif category is None:

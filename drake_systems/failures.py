@@ -117,8 +117,9 @@ def from_grasp_reason(reason: str | None) -> Failure:
 
 
 def stage_of(category: str | None) -> str | None:
-    """The stage (``STAGES``) of a failure category name; None for no failure or a pre-category row."""
-    if category is None or category == UNCLASSIFIED:
+    """The stage (``STAGES``) of a failure category name; None for no failure, or for a row written before
+    categories existed (its reason is no category name)."""
+    if category not in CATEGORIES:
         return None
     return _STAGE_OF[Failure(category)]
 

@@ -62,8 +62,6 @@ from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from wastegan.grasp.workspace import Workspace
-
 from drake_systems.camera import add_rgbd_sensor, render_images
 from drake_systems.cell_config import PlaceBinConfig, SortingCellConfig, sample_trial_scene
 from drake_systems.depth_model import KinectDepthSystem, KinectV2Params, material_dropout
@@ -71,6 +69,7 @@ from drake_systems.ik import StaticBox
 from drake_systems.scene import add_scene_camera, add_world, bin_walls, labels_to_classes
 from drake_systems.suction import add_suction_cup
 from drake_systems.ur5 import add_ur5
+from wastegan.grasp.workspace import Workspace
 
 INPUT_PORTS = ("ur5.desired_state", "applied_spatial_force")
 OUTPUT_PORTS = ("ur5.state", "body_poses", "body_spatial_velocities", "query_object", "camera.rgb_image",

@@ -31,7 +31,7 @@ from typing import Any
 
 from scipy.stats import binomtest
 
-from drake_systems.failures import UNCLASSIFIED, Failure
+from drake_systems.failures import UNCLASSIFIED, Failure, stage_of
 from drake_systems.trials.results import STATUS_ERROR, STATUS_OK, STATUS_TIMEOUT
 from wastegan.classes import CLASS_NAMES, CONTAMINANTS
 
@@ -123,6 +123,8 @@ def segmenter_summary(rows: list[dict[str, Any]], incomplete: str = "exclude") -
         # Why contaminant runs did not end in the bin (by category, with example details), and what
         # happened on paper-only runs.
         "failure_reasons": dict(Counter(failure_category(r) for r in failed)),
+        # the same failures by the stage of the attempt they belong to (perception, planning, motion, ...)
+        "failure_stages": dict(Counter(stage_of(failure_category(r)) or UNCLASSIFIED for r in failed)),
         "failure_examples": examples,
         "paper_only_outcomes": dict(Counter(_paper_outcome(r) for r in paper)),
         # scenes that still moved after the preset's settle time: settled on longer / observed moving

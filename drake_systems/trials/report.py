@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from drake_systems.failures import STAGES, UNCLASSIFIED
 from drake_systems.trials.metrics import METRICS, summarize
 from drake_systems.trials.runner import safe_name
 from wastegan.atomic import save_figure, write_json, write_text
@@ -88,6 +89,10 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         lines.append("")
         if not s["failure_reasons"]:
             lines.append("- none")
+        else:
+            stages = s.get("failure_stages") or {}
+            lines.append("- by stage: " + ", ".join(f"{stage} {stages[stage]}" for stage in (*STAGES, UNCLASSIFIED)
+                                                    if stage in stages))
         for category, count in sorted(s["failure_reasons"].items(), key=lambda kv: (-kv[1], kv[0])):
             lines.append(f"- {category}: {count}")
             for example in s["failure_examples"].get(category, []):

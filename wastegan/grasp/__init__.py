@@ -8,7 +8,6 @@
 
 from wastegan.grasp.overlay import draw_overlay
 from wastegan.grasp.params import GraspParams
-from wastegan.grasp.workspace import Workspace
 from wastegan.grasp.select import (
     BELOW_THRESHOLD,
     INVALID_INPUT,
@@ -25,6 +24,7 @@ from wastegan.grasp.select import (
     SuctionGrasp,
     select_grasps,
 )
+from wastegan.grasp.workspace import Workspace
 
 __all__ = [
     "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_SEALABLE", "NO_VALID_DEPTH", "OUTSIDE_WORKSPACE",
