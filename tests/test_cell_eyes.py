@@ -1,0 +1,60 @@
+"""Perception in the robot's own cell: a segmenter that paints the bin floor is never picked there (the
+workspace gate), and a grasp on paper is blamed on perception ("grasp off target ... paper")."""
+
+import numpy as np
+import pytest
+
+from drake_systems import SortingCellConfig, build_sorting_cell
+from drake_systems.failures import Failure, stage_of
+from drake_systems.perception import OracleSegmenterSystem, Segmentation
+from drake_systems.scene import labels_to_instances
+from wastegan.grasp import GraspParams
+
+SEED, CLASS = 2, 3  # the oracle's easy scene: a metal can lying free in the lab bin, paper around it
+RIGID = 1
+
+
+class PaintingSegmenter(OracleSegmenterSystem):
+    """A wrong segmenter built on the ground truth: it labels as rigid plastic either the static cell's
+    pixels (``paint="cell"``: bin floor, walls, table) or the paper objects (``paint="paper"``), and
+    nothing else."""
+
+    def __init__(self, station, paint: str):
+        spec = station.spec
+        super().__init__(station.labels_to_classes, spec.camera.width, spec.camera.height)
+        self._scene, self._paint = station.scene, paint
+
+    def _segment(self, context) -> Segmentation:
+        render = self._label.Eval(context).data[..., 0]
+        classes = self._label_to_class(render)
+        instances = labels_to_instances(render, self._scene)
+        target = (instances == 0) & (classes == 0) if self._paint == "cell" else (instances > 0) & (classes == 0)
+        labels = np.where(target, RIGID, 0).astype(np.uint8)
+        return Segmentation(labels, np.ones(labels.shape, np.float32), None)
+
+
+def _trial(paint: str):
+    cell = build_sorting_cell(SortingCellConfig.preset("lab"), grasp_params=GraspParams(),
+                              systems={"segmenter": lambda st: PaintingSegmenter(st, paint)})
+    return cell.run_trial(SEED, contaminant_class=CLASS)
+
+
+@pytest.mark.slow
+def test_a_segmenter_painting_the_bin_and_table_never_picks_there():
+    record = _trial("cell")
+    assert not record.picked and record.grasp is None
+    # tens of thousands of painted pixels are gated out; what the depth noise lets through near the floor
+    # is specks under min_area_px (so the selector's last stage reached may be "target too small")
+    assert record.failure_category in (Failure.OUTSIDE_WORKSPACE.value, Failure.TOO_SMALL.value)
+    outside = int(record.failure_detail.split(" pickable-class pixel(s) outside")[0].split()[-1])
+    assert outside > 20000, record.failure_detail
+    assert stage_of(record.failure_category) == "perception"
+
+
+@pytest.mark.slow
+def test_a_grasp_on_paper_is_blamed_on_perception_with_what_it_lies_on():
+    record = _trial("paper")
+    assert record.picked and not record.recognized and not record.grasp_success
+    assert record.failure_category == Failure.GRASP_OFF_TARGET.value
+    assert "on paper, object" in record.failure_detail and "the contaminant is object" in record.failure_detail
+    assert stage_of(record.failure_category) == "perception"
