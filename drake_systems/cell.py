@@ -74,6 +74,7 @@ extended before the robot looked (``settle_retries``).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import time
 from pathlib import Path
@@ -88,6 +89,8 @@ from drake_systems.planner import PickPlacePlanner
 from drake_systems.station import SortingStation, robot_base_pose
 from wastegan.classes import BACKGROUND, CLASS_NAMES
 from wastegan.config import to_dict
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "APPLICATION_SYSTEMS", "WIRING", "Observation", "PlaceBinConfig", "SortingCell", "SortingCellConfig",
@@ -238,6 +241,21 @@ def segmenter_system(segmenter, station: SortingStation) -> System:
     return SegmenterSystem(segmenter, width, height)
 
 
+def resolve_grasp_params(grasp_params, segmenter):
+    """``grasp_params`` with their region threshold resolved for ``segmenter``: an explicit
+    ``region_threshold`` stays; None takes the checkpoint's stored operating point (fitted on its validation
+    frames); a learned segmenter without one (a checkpoint made before operating points) falls back to
+    ``GraspParams.threshold``, with a log line saying so. The ground truth needs none (it scores 1)."""
+    if grasp_params.region_threshold is not None or not hasattr(segmenter, "predict"):
+        return grasp_params
+    operating_point = getattr(segmenter, "operating_point", None)
+    if not operating_point:
+        log.warning("segmenter %s has no stored operating point: region threshold = GraspParams.threshold %.2f "
+                    "(retrain it, or set region_threshold)", getattr(segmenter, "path", "?"), grasp_params.threshold)
+        return grasp_params.replace(region_threshold=grasp_params.threshold)
+    return grasp_params.with_operating_point(operating_point)
+
+
 def add_application(builder, station: SortingStation, *, segmenter="oracle", grasp_params=None, ik=None,
                     systems: dict[str, Any] | None = None) -> dict[str, System]:
     """Add the segmenter, grasp selector, suction and planner systems to ``builder`` (which holds
@@ -250,7 +268,8 @@ def add_application(builder, station: SortingStation, *, segmenter="oracle", gra
     from drake_systems.suction import SuctionSystem
 
     config = station.config
-    grasp_params = grasp_params if grasp_params is not None else config.default_grasp_params()
+    grasp_params = resolve_grasp_params(grasp_params if grasp_params is not None else config.default_grasp_params(),
+                                        segmenter)
     overrides = dict(systems or {})
     unknown = sorted(set(overrides) - set(APPLICATION_SYSTEMS))
     if unknown:

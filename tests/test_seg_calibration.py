@@ -78,3 +78,34 @@ def test_fit_temperature_on_a_dataset_reports_before_and_after():
     assert result["nll_after"] <= result["nll_before"] + 1e-9
     assert 0 <= result["ece_after"] <= 1 and 0 <= result["ece_before"] <= 1
     assert model.training  # the model's mode is restored
+
+
+def test_region_scores_decide_regions_as_the_grasp_selector_does():
+    """One region painted half rigid, half soft plastic is one region of the class with more probability;
+    a region over background in the truth is wrong; specks under the area are not regions."""
+    from wastegan.seg.calibration import region_scores
+
+    logits = torch.full((5, 20, 20), -4.0)
+    logits[0] = 4.0
+    logits[1, 2:8, 2:6], logits[0, 2:8, 2:6] = 4.0, -4.0      # rigid ...
+    logits[4, 2:8, 6:8], logits[0, 2:8, 6:8] = 3.0, -4.0      # ... touching soft: one region
+    logits[2, 12:18, 12:18], logits[0, 12:18, 12:18] = 2.0, -4.0  # a cardboard region on background truth
+    logits[3, 0, 19], logits[0, 0, 19] = 5.0, -4.0            # a one-pixel speck
+    truth = torch.zeros(20, 20, dtype=torch.long)
+    truth[2:8, 2:8] = 1
+    scores = region_scores(logits, truth, min_area_px=4, classes=(1, 2, 3, 4))
+    assert len(scores) == 2 and sorted(right for _, right in scores) == [False, True]
+    rigid_score = next(score for score, right in scores if right)
+    # the merged region's mean rigid probability: ~1 on its 24 rigid pixels, ~0 on its 12 soft ones
+    assert rigid_score == pytest.approx(24 / 36, abs=0.01)
+
+
+def test_grasp_params_take_the_operating_point_unless_set():
+    from wastegan.grasp import GraspParams
+
+    point = {"region_threshold": 0.83}
+    assert GraspParams().with_operating_point(point).region_score_threshold == pytest.approx(0.83)
+    assert GraspParams(region_threshold=0.6).with_operating_point(point).region_threshold == pytest.approx(0.6)
+    assert GraspParams().with_operating_point(None).region_score_threshold == GraspParams().threshold
+    with pytest.raises(ValueError, match="region_threshold"):
+        GraspParams(region_threshold=1.5)

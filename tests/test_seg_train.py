@@ -69,6 +69,9 @@ def test_checkpoint_records_model_scale_data_and_val_miou(trained, toy):
     assert calibration["nll_after"] <= calibration["nll_before"] + 1e-6  # T minimises the val NLL
     assert 0.0 <= calibration["ece_after"] <= 1.0 and 0.0 <= calibration["ece_before"] <= 1.0
     assert summary["calibration"]["temperature"] == pytest.approx(calibration["temperature"])
+    point = ckpt["operating_point"]  # the region threshold, fitted on val beside the temperature
+    assert 0.3 <= point["region_threshold"] <= 0.99 and point["fitted_on"] == "val"
+    assert point == summary["operating_point"] and Segmenter.load(out / "best.pt").operating_point == point
     assert ckpt["classes"][0] == "background" and ckpt["normalization"]["mean"][0] == pytest.approx(0.485)
     assert ckpt["data"]["real"] == str(toy) and ckpt["data"]["ratio"] == 0.0 and ckpt["seed"] == 0
     assert ckpt["data"]["n_real"] == 16 and len(ckpt["data"]["class_weights"]) == 5

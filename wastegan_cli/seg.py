@@ -157,6 +157,31 @@ def eval_(
 
 @app.command()
 @user_errors
+def calibrate(
+    checkpoint: Path = typer.Option(..., help="Segmenter checkpoint (best.pt of a run, or an older file)."),
+    data: Path = typer.Option(..., help="Dataset root holding the held-out frames to fit on."),
+    split: str = typer.Option("val", help="Split to fit on (never the test split you report)."),
+    out: Path | None = typer.Option(None, help="Checkpoint to write (default: overwrite --checkpoint, "
+                                                   "atomically)."),
+    precision: float = typer.Option(0.9, help="Region precision the operating point must reach."),
+) -> None:
+    """Fit a checkpoint's softmax temperature and its operating point (the region score threshold the grasp
+    selector uses by default) on held-out frames; training does both itself."""
+    from wastegan.seg.calibration import calibrate_checkpoint
+
+    if not 0.0 < precision <= 1.0:
+        raise ValueError(f"--precision must be in (0, 1], got {precision:g}")
+    target = out or checkpoint
+    result = calibrate_checkpoint(checkpoint, data, target, split, precision)
+    c, p = result["calibration"], result["operating_point"]
+    print(f"temperature {c['temperature']:.3f} (ECE {c['ece_before']:.4f} -> {c['ece_after']:.4f}); region "
+          f"threshold {p['region_threshold']:.2f}: precision {p['precision']:.3f} (target {p['target_precision']:g}"
+          f"{'' if p['target_met'] else ', not reached'}), recall {p['recall']:.3f}, {p['regions']} regions on {split}")
+    wrote("checkpoint", target)
+
+
+@app.command()
+@user_errors
 def sweep(
     real: Path = typer.Option(..., help="Real labeled dataset root (train/val/test splits)."),
     synthetic: list[str] = typer.Option([], help="Synthetic source as NAME=ROOT or ROOT (repeatable)."),

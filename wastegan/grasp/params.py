@@ -18,6 +18,7 @@ from wastegan.config import load_yaml, save_yaml, to_dict
 SCORE_TYPES = ("softmax", "logit")
 METHODS = ("fast", "reference")
 CHOICES = ("erosion", "seal")
+DECISIONS = ("region", "point")
 THINNING_KERNELS = ("square", "cross")
 
 
@@ -51,6 +52,15 @@ class GraspParams:
                        from the vertical are rejected (near-horizontal approaches on walls and edges).
     seal_min_valid_share  with choice "seal": share of the cup disk's pixels that must hold a valid
                        depth reading (sensors leave holes) for a point to be scored.
+    decision           "region" (a learned segmenter's connected regions of the pickable classes are decided
+                       whole: class = the pickable class of highest summed probability over the region,
+                       score = the region's mean probability of that class, a candidate only at or above
+                       ``region_threshold``; the grasp goes inside the best region by ``choice``) or
+                       "point" (the score at the grasp point against ``threshold``, per predicted class).
+                       Ground truth (no logits) is the same under both.
+    region_threshold   the region score a region needs (a probability for score_type softmax). None: the
+                       segmenter's stored operating point (fitted on its validation frames), which the
+                       cell resolves (``with_operating_point``); with nothing to resolve, ``threshold``.
     workspace_gate     when the caller gives the pick ``Workspace`` (the cell does: its bin), grasps come only
                        from pixels whose depth deprojects inside it (``wastegan.grasp.workspace``), and with
                        choice "erosion" a point whose surface normal is tilted beyond
@@ -78,6 +88,8 @@ class GraspParams:
     seal_candidates: int = 40
     max_approach_tilt_deg: float = 40.0
     seal_min_valid_share: float = 0.6
+    decision: str = "region"
+    region_threshold: float | None = None
     workspace_gate: bool = True
     min_height_m: float = 0.003
     wall_margin_m: float = 0.01
@@ -120,6 +132,12 @@ class GraspParams:
         _finite(self, "seal_min_valid_share", minimum=0.0)
         if not float(self.seal_min_valid_share) <= 1.0:
             _bad(self, "seal_min_valid_share", "a share in [0, 1]")
+        _choice(self, "decision", DECISIONS)
+        if self.region_threshold is not None:
+            _finite(self, "region_threshold")
+            if self.score_type == "softmax" and not 0.0 <= float(self.region_threshold) <= 1.0:
+                _bad(self, "region_threshold", "a probability in [0, 1] for score_type 'softmax' (or null)")
+            object.__setattr__(self, "region_threshold", float(self.region_threshold))
         if not isinstance(self.workspace_gate, bool):
             _bad(self, "workspace_gate", "true or false")
         _finite(self, "min_height_m", minimum=0.0)
@@ -141,6 +159,18 @@ class GraspParams:
 
     def replace(self, **changes: Any) -> GraspParams:
         return dataclasses.replace(self, **changes)
+
+    @property
+    def region_score_threshold(self) -> float:
+        """The region score threshold in force: ``region_threshold``, else ``threshold``."""
+        return self.threshold if self.region_threshold is None else self.region_threshold
+
+    def with_operating_point(self, operating_point: dict[str, Any] | None) -> GraspParams:
+        """These parameters with ``region_threshold`` taken from a segmenter's stored operating point when it
+        is None here (an explicit value wins); unchanged without an operating point."""
+        if self.region_threshold is not None or not operating_point:
+            return self
+        return dataclasses.replace(self, region_threshold=float(operating_point["region_threshold"]))
 
 
 def _bad(params: GraspParams, name: str, expected: str) -> None:

@@ -197,6 +197,21 @@ def _score(logits: np.ndarray | None, class_id: int, u: int, v: int, score_type:
         return float(e[class_id] / e.sum())
 
 
+def _softmax(logits: np.ndarray) -> np.ndarray:
+    z = logits.astype(np.float32)
+    e = np.exp(z - z.max(axis=0, keepdims=True))
+    return e / e.sum(axis=0, keepdims=True)
+
+
+def _decide_region(comp: Component, scores: np.ndarray, classes: tuple[int, ...]) -> tuple[Component, float]:
+    """A region's class (the pickable class with the highest summed score over its pixels) and its score
+    (the mean of that class's score over the region)."""
+    ys, xs = np.nonzero(comp.mask)
+    per_class = scores[list(classes)][:, ys + comp.y, xs + comp.x].astype(np.float64)  # (K, n)
+    best = int(np.argmax(per_class.sum(axis=1)))
+    return dataclasses.replace(comp, class_id=int(classes[best])), float(per_class[best].mean())
+
+
 def _cup_radius_px(comp: Component, depth: np.ndarray | None, camera: PinholeCamera | None,
                    params: GraspParams) -> float | None:
     """r_px = f * r_m / z (z the median valid depth over the component); None if it has no valid depth."""
@@ -287,11 +302,16 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
         counts["outside_workspace_px"] = int(np.count_nonzero(pickable & ~inside))
         labels = np.where(inside, labels, 0).astype(np.uint8)
 
+    by_region = params.decision == "region" and logits is not None
+    component_labels = labels
+    if by_region:  # one region per connected patch of any pickable class; its class is decided below
+        component_labels = np.where(np.isin(labels, params.classes), params.classes[0], 0).astype(np.uint8)
+        probabilities = _softmax(logits) if params.score_type == "softmax" else logits.astype(np.float32)
     if params.method == "fast":
-        comps, counts["small_components"] = components_fast(labels, params.classes, params.min_area_px)
+        comps, counts["small_components"] = components_fast(component_labels, params.classes, params.min_area_px)
     else:
         comps = []
-        for comp in components_reference(labels, params.classes):
+        for comp in components_reference(component_labels, params.classes):
             if comp.area < params.min_area_px:
                 counts["small_components"] += 1
             else:
@@ -307,26 +327,36 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
                          counts=counts)
 
     regions: list[ErodedRegion] = []
-    comp_regions: list[tuple[Component, ErodedRegion]] = []
+    comp_regions: list[tuple[Component, ErodedRegion, float | None]] = []
     passed: list[tuple[tuple, Candidate, Component]] = []
     rejected: list[Candidate] = []
     best_rejected = None
     cluster_points = fast_cluster_points if params.method == "fast" else reference_cluster_points
     for comp in comps:
+        region_score = None
+        if by_region:
+            comp, region_score = _decide_region(comp, probabilities, params.classes)
+            if not region_score >= params.region_score_threshold:  # NaN fails too
+                counts["below_threshold"] += 1
+                rejected.append(Candidate((comp.x, comp.y), comp.class_id, region_score, 0.0, 0, comp.area,
+                                          "below_threshold"))
+                if np.isfinite(region_score) and (best_rejected is None or region_score > best_rejected):
+                    best_rejected = region_score
+                continue
         radius = _cup_radius_px(comp, depth, camera, params)
         if radius is None:
             counts["no_depth_components"] += 1
             continue
         points, eroded = cluster_points(comp.mask, radius, params.thinning_kernel)
         regions.append(ErodedRegion(comp.class_id, comp.x, comp.y, eroded, radius))
-        comp_regions.append((comp, regions[-1]))
+        comp_regions.append((comp, regions[-1], region_score))
         if not points:
             counts["cup_too_large"] += 1
             continue
         for p in points:
             u, v = p.u + comp.x, p.v + comp.y
-            score = _score(logits, comp.class_id, u, v, params.score_type)
-            ok = score >= params.threshold  # NaN scores fail too
+            score = region_score if by_region else _score(logits, comp.class_id, u, v, params.score_type)
+            ok = by_region or score >= params.threshold  # NaN scores fail too; a region passed above
             cand = Candidate((u, v), comp.class_id, score, radius, p.clearance_px, comp.area,
                              "ranked" if ok else "below_threshold")
             if ok:
@@ -384,14 +414,17 @@ def _seal_choice(logits, depth, camera, params: GraspParams, seal, comp_regions,
     scored = []
     stats = {"scored": 0, "holes": 0, "tilted": 0, "leaky": 0}
     best_seal = None
-    for comp, region in comp_regions:
+    for comp, region, region_score in comp_regions:
         if not region.mask.any():
             continue
         stride = max(2, int(round(region.radius_px / 2)))
         for u, v, clearance in sample_points(region.mask, (region.x, region.y), stride, params.seal_candidates):
-            score = _score(logits, comp.class_id, u, v, params.score_type)
-            if not score >= params.threshold:
-                continue
+            if region_score is not None:  # region decision: the region passed its threshold as a whole
+                score = region_score
+            else:
+                score = _score(logits, comp.class_id, u, v, params.score_type)
+                if not score >= params.threshold:
+                    continue
             result = score_seal(u, v, region.radius_px, depth, camera, seal, params.seal_min_valid_share,
                                 comp.mask, (comp.x, comp.y))
             stats["scored"] += 1

@@ -127,3 +127,99 @@ def fit_temperature(model: torch.nn.Module, dataset, stride: int, seed: int = 0,
     return {"temperature": t, "fitted_on": "val", "pixels": int(len(target)),
             "nll_before": float(F.cross_entropy(flat, target)), "nll_after": float(F.cross_entropy(flat / t, target)),
             "ece_before": before.ece(), "ece_after": after.ece()}
+
+
+# --- the operating point: a region score threshold for a stated region precision ------------------------
+
+DEFAULT_REGION_PRECISION = 0.9   # share of decided regions that must be right at the stored operating point
+REFERENCE_FRAME_PX = 320 * 240   # GraspParams.min_area_px is counted on the cell camera's 320x240 frames
+THRESHOLD_GRID = tuple(round(0.30 + 0.01 * i, 2) for i in range(70))  # 0.30 ... 0.99
+
+
+def region_scores(logits: torch.Tensor, mask: torch.Tensor, min_area_px: int,
+                  classes: tuple[int, ...]) -> list[tuple[float, bool]]:
+    """(score, correct) of every predicted region of one frame, decided as the grasp selector decides them
+    (``GraspParams.decision = "region"``): connected regions of the pickable classes of at least
+    ``min_area_px`` pixels, class = the pickable class of highest summed probability, score = its mean
+    probability; ``correct`` when most of the region's labelled pixels are of that class in the truth."""
+    import cv2
+
+    probs = torch.softmax(logits.float(), 0).numpy()
+    truth = mask.numpy()
+    pickable = np.isin(probs.argmax(0), classes).astype(np.uint8)
+    n, blobs, stats, _ = cv2.connectedComponentsWithStats(pickable, connectivity=8)
+    out = []
+    for i in range(1, n):
+        if stats[i, cv2.CC_STAT_AREA] < min_area_px:
+            continue
+        inside = blobs == i
+        per_class = probs[list(classes)][:, inside]
+        best = int(np.argmax(per_class.sum(axis=1)))
+        labelled = truth[inside]
+        labelled = labelled[labelled != IGNORE_INDEX]
+        correct = bool(labelled.size and np.count_nonzero(labelled == classes[best]) * 2 > labelled.size)
+        out.append((float(per_class[best].mean()), correct))
+    return out
+
+
+def fit_operating_point(model: torch.nn.Module, dataset, stride: int, temperature: float,
+                        target_precision: float = DEFAULT_REGION_PRECISION, min_area_px: int = 50,
+                        mean=IMAGENET_MEAN, std=IMAGENET_STD) -> dict[str, Any]:
+    """The region score threshold the grasp selector uses by default, fitted on validation frames only.
+
+    Every predicted region of every frame (``region_scores``, calibrated logits z / T, ``min_area_px``
+    scaled from the cell camera's 320x240 frame to the frame's own size) is scored; the threshold is the
+    lowest on a 0.01 grid in [0.30, 0.99] at which the regions scoring at least that much are right in at
+    least ``target_precision`` of cases (the highest-precision threshold, flagged ``target_met: false``,
+    when none reaches it). Returns the threshold with its precision and recall (of the right regions kept).
+    """
+    from wastegan.classes import CONTAMINANTS
+
+    logits, masks = collect_logits(model, dataset, stride, mean, std)
+    scored: list[tuple[float, bool]] = []
+    for z, m in zip(logits, masks):
+        area = max(1, round(min_area_px * z.shape[-2] * z.shape[-1] / REFERENCE_FRAME_PX))
+        scored += region_scores(z / temperature, m, area, CONTAMINANTS)
+    scores = np.array([s for s, _ in scored], dtype=np.float64)
+    right = np.array([c for _, c in scored], dtype=bool)
+    n_right = int(right.sum())
+
+    def at(threshold: float) -> tuple[float, float, int]:
+        kept = scores >= threshold
+        precision = float(right[kept].mean()) if kept.any() else 1.0
+        recall = float(right[kept].sum() / n_right) if n_right else 0.0
+        return precision, recall, int(kept.sum())
+
+    chosen, met = None, False
+    for threshold in THRESHOLD_GRID:
+        if at(threshold)[0] >= target_precision:
+            chosen, met = threshold, True
+            break
+    if chosen is None:
+        chosen = max(THRESHOLD_GRID, key=lambda t: (at(t)[0], -t))
+    precision, recall, kept = at(chosen)
+    return {"region_threshold": float(chosen), "target_precision": float(target_precision), "target_met": met,
+            "precision": precision, "recall": recall, "regions": int(len(scored)), "regions_kept": kept,
+            "right_regions": n_right, "min_area_px": int(min_area_px), "fitted_on": "val",
+            "rule": "lowest region score threshold with region precision >= target on validation frames"}
+
+
+def calibrate_checkpoint(checkpoint, root, out, split: str = "val",
+                         target_precision: float = DEFAULT_REGION_PRECISION) -> dict[str, Any]:
+    """Fit a checkpoint's temperature and operating point on ROOT/split (a checkpoint made before operating
+    points existed, or one fitted on other frames) and write it to ``out`` (atomically; may be the same
+    file). Returns {"calibration", "operating_point"}."""
+    from wastegan.atomic import torch_save
+    from wastegan.data.loader import SegmentationDataset
+    from wastegan.seg.infer import Segmenter, read_checkpoint
+
+    ckpt = read_checkpoint(checkpoint)
+    seg = Segmenter.load(checkpoint)
+    model = seg.model.float()
+    dataset = SegmentationDataset(root, split, seg.scale, mode="full")
+    calibration = {**fit_temperature(model, dataset, seg.output_stride, mean=seg.mean, std=seg.std),
+                   "epoch": ckpt.get("epoch"), "fitted_on": split, "root": str(root)}
+    point = fit_operating_point(model, dataset, seg.output_stride, calibration["temperature"], target_precision,
+                                mean=seg.mean, std=seg.std)
+    torch_save(out, {**ckpt, "calibration": calibration, "operating_point": {**point, "fitted_on": split}})
+    return {"calibration": calibration, "operating_point": point}

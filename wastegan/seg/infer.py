@@ -11,7 +11,9 @@ temperature (fitted on validation frames, so softmax(logits) is a calibrated pro
 back to the native frame size bilinearly; labels are their argmax.
 
 Checkpoint file (``format: wastegan-segmenter``, version 2): arch, encoder, classes, num_classes, scale,
-crop, calibration (temperature, ECE before/after on val), normalisation, output_stride, state_dict,
+crop, calibration (temperature, ECE before/after on val), operating_point (the region score threshold the
+grasp selector uses by default, fitted on val: ``wastegan.seg.calibration.fit_operating_point``; None in
+checkpoints made before it), normalisation, output_stride, state_dict,
 plus provenance (data, ratio, seed, val mIoU, config). Version-1 checkpoints (one ``image_size`` that
 was both the short side and the crop) are refused with a message saying why.
 """
@@ -75,7 +77,8 @@ def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: 
                     classes: list[str] | tuple[str, ...], scale: int, crop: int, output_stride: int,
                     mean=IMAGENET_MEAN, std=IMAGENET_STD, provenance: dict[str, Any] | None = None,
                     calibration: dict[str, Any] | None = None,
-                    model_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                    model_options: dict[str, Any] | None = None,
+                    operating_point: dict[str, Any] | None = None) -> dict[str, Any]:
     """The dict ``Segmenter.load`` reads (only builtins and tensors, so ``weights_only`` loading works)."""
     return {
         "format": CHECKPOINT_FORMAT,
@@ -88,6 +91,7 @@ def make_checkpoint(state_dict: dict[str, torch.Tensor], *, arch: str, encoder: 
         "scale": int(scale),
         "crop": int(crop),
         "calibration": calibration,
+        "operating_point": operating_point,
         "output_stride": int(output_stride),
         "model_options": dict(model_options or {}),
         "normalization": {"input": "rgb / 255", "mean": list(mean), "std": list(std)},
@@ -149,6 +153,8 @@ class Segmenter:
         self.crop: int = int(meta["crop"])
         calibration = meta.get("calibration") or {}
         self.temperature: float = float(calibration.get("temperature", 1.0))
+        # the region score threshold fitted on val (None in checkpoints made before operating points)
+        self.operating_point: dict[str, Any] | None = meta.get("operating_point")
         self.output_stride: int = int(meta.get("output_stride", 32))
         self.mean = tuple(meta["normalization"]["mean"])
         self.std = tuple(meta["normalization"]["std"])

@@ -529,12 +529,13 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         "created_by": f"wastegan {__version__}",
     }
 
-    def write_best(calibration: dict[str, Any] | None = None) -> None:
+    def write_best(calibration: dict[str, Any] | None = None, operating_point: dict[str, Any] | None = None) -> None:
         extra = {**provenance, "epoch": best.epoch, "val_miou": best.score}
         torch_save(out / "best.pt", make_checkpoint(best.state, arch=cfg.arch, encoder=cfg.encoder,
                                                     classes=CLASS_NAMES, scale=cfg.scale, crop=cfg.crop,
                                                     output_stride=stride, mean=mean, std=std, provenance=extra,
-                                                    calibration=calibration, model_options=model_options))
+                                                    calibration=calibration, model_options=model_options,
+                                                    operating_point=operating_point))
 
     monitor = SegmenterMonitor(out, val_set, mean=mean, std=std) if main else None
     if main:
@@ -597,24 +598,32 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
         return json.loads((out / "summary.json").read_text())
     if not (out / "best.pt").is_file() and best.state is not None:
         write_best()
-    calibration = None
+    calibration = operating_point = None
     if cfg.calibrate and val_set is not None and best.state is not None:
-        from wastegan.seg.calibration import fit_temperature
+        from wastegan.seg.calibration import fit_operating_point, fit_temperature
 
-        existing = read_checkpoint(out / "best.pt").get("calibration")
-        if existing and existing.get("epoch") == best.epoch:
+        stored = read_checkpoint(out / "best.pt")
+        existing = stored.get("calibration")
+        if existing and existing.get("epoch") == best.epoch and stored.get("operating_point"):
             calibration = existing  # a resumed, finished run: already calibrated
+            operating_point = stored["operating_point"]
         else:
             model.load_state_dict(best.state)
             calibration = {**fit_temperature(model, val_set, stride, mean=mean, std=std), "epoch": best.epoch}
-            write_best(calibration)
+            operating_point = fit_operating_point(model, val_set, stride, calibration["temperature"], mean=mean,
+                                                  std=std)
+            write_best(calibration, operating_point)
             if progress:
                 tqdm.write(f"temperature {calibration['temperature']:.3f} fitted on val: ECE "
-                           f"{calibration['ece_before']:.4f} -> {calibration['ece_after']:.4f}")
+                           f"{calibration['ece_before']:.4f} -> {calibration['ece_after']:.4f}; region threshold "
+                           f"{operating_point['region_threshold']:.2f} for region precision "
+                           f"{operating_point['precision']:.2f} (target {operating_point['target_precision']:.2f}, "
+                           f"recall {operating_point['recall']:.2f}, {operating_point['regions']} val regions)")
     summary = {
         "checkpoint": str(out / "best.pt"),
         "arch": cfg.arch, "encoder": cfg.encoder, "scale": cfg.scale, "crop": cfg.crop,
         "calibration": calibration,
+        "operating_point": operating_point,
         "epochs": cfg.epochs, "best_epoch": best.epoch, "best_val_miou": best.score,
         "final_val_miou": history[-1]["val_miou"] if history else None,
         "train_seconds": sum(h["seconds"] for h in history),
