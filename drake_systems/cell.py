@@ -477,9 +477,12 @@ class SortingTrial:
                     f"z <= {b.wall_height:g}")
         reason = describe(category, detail)
         settled = observation.settled
+        released = (memory.phase_times or {}).get("RELEASE")
         timings = {"perceive": memory.perceive_s, "plan": memory.plan_s,
                    "sim_time": context.get_time() - observation.time,
-                   "settle_sim_time": None if settled is None else settled.time}
+                   "settle_sim_time": None if settled is None else settled.time,
+                   # a pick's cycle in simulated time, from the first image to the release (successes only)
+                   "cycle_sim_time": released - observation.time if success and released is not None else None}
         return TrialRecord(
             seed=int(spec.seed if seed is None else seed), contaminant_class=target_class,
             paper_only=bool(contaminant is None if paper_only is None else paper_only), scene=objects,
@@ -612,7 +615,7 @@ class SortingCell:
         record_.timings = {
             "build": self.build_s, "settle": settle_s, "perceive": t["perceive"], "plan": t["plan"],
             "execute": max(sim_s - t["perceive"] - t["plan"], 0.0), "total": time.perf_counter() - t_total,
-            "sim_time": t["sim_time"], "settle_sim_time": t["settle_sim_time"],
+            "sim_time": t["sim_time"], "settle_sim_time": t["settle_sim_time"], "cycle_sim_time": t["cycle_sim_time"],
         }
         if not keep_images:
             return record_

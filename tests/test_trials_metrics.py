@@ -172,3 +172,15 @@ def test_report_files_from_hand_made_records(tmp_path):
     assert (tmp_path / "bars.png").stat().st_size > 0
     assert summary["files"]["montages"] == {}  # no thumbnails in hand-made rows
     assert json.loads((tmp_path / "summary.json").read_text())["segmenters"]["b"]["fpr"]["k"] == 1
+
+
+def test_picks_per_minute_of_simulated_time_and_cycle_time():
+    """Two successes in 3 minutes of simulated attempts (a failure and a paper run included) -> 0.67 picks a
+    minute; the cycle is the median first-image-to-release time of the successes."""
+    rows = rows_for("s", [(1, True, True), (2, True, True), (3, True, False)], paper=[False])
+    for row, (sim, cycle) in zip(rows, [(40.0, 12.0), (50.0, 14.0), (60.0, None), (30.0, None)]):
+        row["timings"] = {"sim_time": sim, "cycle_sim_time": cycle}
+    summary = segmenter_summary(rows)
+    assert summary["picks_per_minute"] == pytest.approx(2 / 3.0)
+    assert summary["median_cycle_s"] == pytest.approx(13.0) and summary["n_cycles"] == 2
+    assert segmenter_summary(rows_for("s", [(1, True, True)]))["picks_per_minute"] is None  # no timings

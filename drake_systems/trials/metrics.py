@@ -29,6 +29,7 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 from scipy.stats import binomtest
 
 from drake_systems.failures import UNCLASSIFIED, Failure, stage_of
@@ -127,6 +128,7 @@ def segmenter_summary(rows: list[dict[str, Any]], incomplete: str = "exclude") -
         "failure_stages": dict(Counter(stage_of(failure_category(r)) or UNCLASSIFIED for r in failed)),
         "failure_examples": examples,
         "paper_only_outcomes": dict(Counter(_paper_outcome(r) for r in paper)),
+        **throughput(rows),
         # scenes that still moved after the preset's settle time: settled on longer / observed moving
         "n_settle_retried": sum(1 for r in rows if (r.get("settle_retries") or 0) > 0),
         "n_unsettled": sum(1 for r in rows if r.get("settled") is False),
@@ -137,6 +139,20 @@ def segmenter_summary(rows: list[dict[str, Any]], incomplete: str = "exclude") -
         "n_error": status.get(STATUS_ERROR, 0),
         "n_timeout": status.get(STATUS_TIMEOUT, 0),
     }
+
+
+def throughput(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Picks per minute of simulated time: contaminants placed in the bin over the simulated time of every
+    completed attempt (first image to the end of the attempt, failures and paper-only runs included), and
+    the median cycle time of a successful pick (first image to release)."""
+    done = [r for r in rows if r["status"] == STATUS_OK and (r.get("timings") or {}).get("sim_time") is not None]
+    minutes = sum(float(r["timings"]["sim_time"]) for r in done) / 60.0
+    picks = sum(1 for r in done if r.get("grasp_success"))
+    cycles = sorted(float(r["timings"]["cycle_sim_time"]) for r in done
+                    if r.get("grasp_success") and r["timings"].get("cycle_sim_time") is not None)
+    return {"picks_per_minute": picks / minutes if minutes > 0 else None,
+            "median_cycle_s": float(np.median(cycles)) if cycles else None,
+            "n_cycles": len(cycles), "sim_minutes": minutes}
 
 
 def failure_category(row: dict[str, Any]) -> str:

@@ -47,13 +47,19 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         "FPR: paper-only runs where a pick was attempted (the paper's definition); FPR_lifted: paper-only "
         "runs where the vacuum actually lifted paper.",
         "",
-        "| Segmenter | A_C | A_G | FPR | FPR_lifted | runs (ok/error/timeout) |",
-        "|---|---|---|---|---|---|",
+        "Picks/min: contaminants placed per minute of simulated time over every completed attempt; cycle: "
+        "median simulated time of a successful pick from the first image to the release.",
+        "",
+        "| Segmenter | A_C | A_G | FPR | FPR_lifted | picks/min | cycle (s) | runs (ok/error/timeout) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, s in segs.items():
+        ppm, cycle = s.get("picks_per_minute"), s.get("median_cycle_s")
         lines.append(
             f"| {name} | {format_rate(s['a_c'])} | {format_rate(s['a_g'])} | {format_rate(s['fpr'])} "
-            f"| {format_rate(s['fpr_lifted'])} | {s['n_runs']} ({s['n_ok']}/{s['n_error']}/{s['n_timeout']}) |"
+            f"| {format_rate(s['fpr_lifted'])} | {'n/a' if ppm is None else f'{ppm:.2f}'} "
+            f"| {'n/a' if cycle is None else f'{cycle:.1f}'} "
+            f"| {s['n_runs']} ({s['n_ok']}/{s['n_error']}/{s['n_timeout']}) |"
         )
     lines += ["", "## Per contaminant class (A_C / A_G)", ""]
     class_names = list(next(iter(segs.values()))["per_class"]) if segs else []
