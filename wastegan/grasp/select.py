@@ -236,7 +236,7 @@ def _median(values: np.ndarray) -> float:
     return 0.5 * (float(lo_hi[n // 2 - 1]) + float(lo_hi[n // 2]))
 
 
-def _detail(counts: dict[str, int], params: GraspParams, best_rejected: float | None) -> str:
+def _detail(counts: dict[str, int], params: GraspParams, best_rejected: float | None, by_region: bool = False) -> str:
     parts = []
     if counts["small_components"]:
         parts.append(f"{counts['small_components']} region(s) under min_area_px={params.min_area_px}")
@@ -245,7 +245,11 @@ def _detail(counts: dict[str, int], params: GraspParams, best_rejected: float | 
     if counts["cup_too_large"]:
         parts.append(f"{counts['cup_too_large']} component(s) too small for the cup "
                      f"(cup_radius_m={params.cup_radius_m:g})")
-    if counts["below_threshold"]:
+    if counts["below_threshold"] and by_region:
+        parts.append(f"{counts['below_threshold']} region(s) below region threshold "
+                     f"{params.region_score_threshold:g}" + (f" (best {best_rejected:.3g})" if best_rejected is not None
+                                                               else ""))
+    elif counts["below_threshold"]:
         parts.append(f"{counts['below_threshold']} point(s) below threshold {params.threshold:g}"
                      + (f" (best {best_rejected:.3g})" if best_rejected is not None else ""))
     if counts["no_depth_at_point"]:
@@ -370,7 +374,7 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     passed.sort(key=lambda item: item[0])
     if params.choice == "seal":
         return _seal_choice(logits, depth, camera, params, seal, comp_regions, regions, counts, best_rejected,
-                            passed, rejected)
+                            passed, rejected, by_region)
     grasps: list[SuctionGrasp] = []
     candidates: list[Candidate] = []
     for _, cand, comp in passed:
@@ -398,7 +402,7 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
         candidates.append(dataclasses.replace(cand, status="grasp"))
     candidates.extend(sorted(rejected, key=lambda c: (-np.nan_to_num(c.score, nan=-np.inf), c.pixel[1], c.pixel[0])))
 
-    detail = _detail(counts, params, best_rejected)
+    detail = _detail(counts, params, best_rejected, by_region)
     if not has_3d:
         missing = "depth image" if depth is None else "camera"
         detail = "; ".join(filter(None, [detail, f"3-D pose unavailable: no {missing}"]))
@@ -407,7 +411,7 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
 
 
 def _seal_choice(logits, depth, camera, params: GraspParams, seal, comp_regions, regions, counts, best_rejected,
-                 passed, rejected) -> GraspResult:
+                 passed, rejected, by_region: bool = False) -> GraspResult:
     """Steps 4-5 of ``choice="seal"`` (module docstring): the best predicted seals across the regions."""
     from wastegan.grasp.seal import sample_points, score_seal
 
@@ -448,7 +452,7 @@ def _seal_choice(logits, depth, camera, params: GraspParams, seal, comp_regions,
                             "grasp" if i < params.top_k else "ranked")
                   for i, (_, r, comp, score, clearance, radius) in enumerate(scored)]
     candidates += [dataclasses.replace(c, status="below_threshold") for c in rejected]
-    detail = _detail(counts, params, best_rejected)
+    detail = _detail(counts, params, best_rejected, by_region)
     seal_detail = (f"seal-aware choice: {stats['scored']} point(s) scored, {stats['holes']} with under "
                    f"{params.seal_min_valid_share:g} valid depth, {stats['tilted']} tilted over "
                    f"{params.max_approach_tilt_deg:g} deg, {stats['leaky']} with a predicted seal under "
