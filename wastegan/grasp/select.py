@@ -302,9 +302,9 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     gated = workspace is not None and has_3d and params.workspace_gate
     if gated:
         pickable = np.isin(labels, params.classes)
-        inside = workspace.pixel_mask(depth, camera)
+        inside = workspace.pixel_mask(depth, camera, where=pickable)
         counts["outside_workspace_px"] = int(np.count_nonzero(pickable & ~inside))
-        labels = np.where(inside, labels, 0).astype(np.uint8)
+        labels = np.where(inside, labels, 0).astype(np.uint8)  # only pickable pixels can be inside
 
     by_region = params.decision == "region" and logits is not None
     component_labels = labels

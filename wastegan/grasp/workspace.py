@@ -82,14 +82,15 @@ class Workspace:
             return ((offset <= half).all(axis=-1) & (p[..., 2] >= self.floor_z + self.min_height_m)
                     & (p[..., 2] <= self.top_z))
 
-    def pixel_mask(self, depth: np.ndarray, camera: PinholeCamera) -> np.ndarray:
-        """(H, W) bool: the pixels whose median-filtered depth deprojects into the workspace."""
+    def pixel_mask(self, depth: np.ndarray, camera: PinholeCamera, where: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) bool: the pixels whose median-filtered depth deprojects into the workspace; with ``where``
+        (an (H, W) bool), only those pixels are tested (the rest are False): the grasp selector asks about
+        the pixels of the pickable classes only."""
         smooth = filtered_depth(depth, self.median_px)
-        h, w = smooth.shape
-        v, u = np.mgrid[0:h, 0:w]
-        ok = valid_depth(smooth)
-        inside = np.zeros((h, w), dtype=bool)
-        inside[ok] = self.contains(camera.deproject(u[ok], v[ok], smooth[ok]))
+        ok = valid_depth(smooth) if where is None else valid_depth(smooth) & where
+        v, u = np.nonzero(ok)
+        inside = np.zeros(smooth.shape, dtype=bool)
+        inside[v, u] = self.contains(camera.deproject(u, v, smooth[v, u]))
         return inside
 
     def to_dict(self) -> dict[str, Any]:
