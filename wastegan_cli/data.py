@@ -10,7 +10,7 @@ import typer
 from wastegan.data.layout import DatasetError
 from wastegan_cli.common import check_out_dir, check_out_file, fail, user_errors, wrote
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no names cut at 80 columns
 
 
 @app.command()

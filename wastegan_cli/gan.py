@@ -18,7 +18,7 @@ from wastegan_cli.common import (
     wrote,
 )
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no names cut at 80 columns
 
 
 @app.command("train")

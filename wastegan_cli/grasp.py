@@ -10,7 +10,7 @@ import typer
 
 from wastegan_cli.common import check_out_file, user_errors
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no names cut at 80 columns
 
 
 def _camera_from(path: Path):

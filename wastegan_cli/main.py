@@ -14,6 +14,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain click help: option names are never cut at 80 columns
 )
 app.add_typer(data.app, name="data", help="Render, validate and summarise labeled datasets.")
 app.add_typer(gan.app, name="gan", help="Train WasteGAN / baselines and generate image+mask pairs.")

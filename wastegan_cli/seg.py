@@ -20,7 +20,7 @@ from wastegan_cli.common import (
     wrote,
 )
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no names cut at 80 columns
 
 
 def _parse_list(text: str, kind: type, option: str) -> list:

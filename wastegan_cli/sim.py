@@ -10,7 +10,7 @@ import typer
 
 from wastegan_cli import sim_batch, sim_trial
 
-app = typer.Typer(no_args_is_help=True)
+app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no names cut at 80 columns
 app.command("trial")(sim_trial.trial)
 app.command("trials")(sim_batch.trials)
 app.command("tune")(sim_batch.tune_command)
