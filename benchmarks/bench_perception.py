@@ -41,6 +41,36 @@ def timed(fn, runs: int) -> tuple[float, object]:
     return 1000.0 * statistics.median(times), result
 
 
+def measure_scene(config, checkpoint: Path, seed: int, runs: int) -> dict:
+    """Settle the lab scene of ``seed`` in the cell, read the camera once, and time the perception stage."""
+    from pydrake.systems.analysis import Simulator
+
+    cell = build_sorting_cell(config, segmenter=checkpoint, seed=seed)
+    simulator = Simulator(cell.diagram)
+    cell.steps.settle(simulator)
+    context = cell.diagram.GetMutableSubsystemContext(cell.station, simulator.get_mutable_context())
+    rgb = np.ascontiguousarray(cell.station.GetOutputPort("camera.rgb_image").Eval(context).data[..., :3])
+    depth = np.array(cell.station.GetOutputPort("camera.depth_image").Eval(context).data[..., 0], np.float32)
+    selector = cell.systems["grasp_selector"]
+    camera = selector.camera_at(cell.station.GetOutputPort("camera.pose").Eval(context))
+    segmenter = cell.segmenter
+    params = resolve_grasp_params(selector.params, segmenter)
+    workspace = cell.station.pick_workspace(params)
+
+    def stage():
+        labels, logits = segmenter.predict(rgb)
+        return select_grasps(labels, logits, depth, camera, params, workspace=workspace)
+
+    labels, logits = segmenter.predict(rgb)
+    pickable = np.isin(labels, params.classes)
+    total_ms, result = timed(stage, runs)
+    predict_ms, _ = timed(lambda: segmenter.predict(rgb), runs)
+    select_ms, _ = timed(lambda: select_grasps(labels, logits, depth, camera, params, workspace=workspace), runs)
+    gate_ms, _ = timed(lambda: workspace.pixel_mask(depth, camera, where=pickable), runs)
+    return {"seed": seed, "stage_ms": total_ms, "predict_ms": predict_ms, "select_ms": select_ms,
+            "gate_ms": gate_ms, "picked": bool(result.grasps), "reason": result.reason}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--segmenter", type=Path, required=True, help="segmenter checkpoint")
@@ -50,39 +80,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/bench_perception.json"))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    from pydrake.systems.analysis import Simulator
-
     config = SortingCellConfig.preset("lab")
     rows = []
     for seed in args.seeds:
-        cell = build_sorting_cell(config, segmenter=args.segmenter, seed=seed)
-        simulator = Simulator(cell.diagram)
-        cell.steps.settle(simulator)
-        context = cell.diagram.GetMutableSubsystemContext(cell.station, simulator.get_mutable_context())
-        rgb = np.ascontiguousarray(cell.station.GetOutputPort("camera.rgb_image").Eval(context).data[..., :3])
-        depth = np.array(cell.station.GetOutputPort("camera.depth_image").Eval(context).data[..., 0], np.float32)
-        pose = cell.station.GetOutputPort("camera.pose").Eval(context)
-        selector = cell.systems["grasp_selector"]
-        camera = selector.camera_at(pose)
-        segmenter = cell.segmenter
-        params = resolve_grasp_params(selector.params, segmenter)
-        workspace = cell.station.pick_workspace(params)
-
-        def stage():
-            labels, logits = segmenter.predict(rgb)
-            return select_grasps(labels, logits, depth, camera, params, workspace=workspace)
-
-        labels, logits = segmenter.predict(rgb)
-        total_ms, result = timed(stage, args.runs)
-        predict_ms, _ = timed(lambda: segmenter.predict(rgb), args.runs)
-        select_ms, _ = timed(lambda: select_grasps(labels, logits, depth, camera, params, workspace=workspace),
-                             args.runs)
-        pickable = np.isin(labels, params.classes)
-        gate_ms, _ = timed(lambda: workspace.pixel_mask(depth, camera, where=pickable), args.runs)
-        rows.append({"seed": seed, "stage_ms": total_ms, "predict_ms": predict_ms, "select_ms": select_ms,
-                     "gate_ms": gate_ms, "picked": bool(result.grasps), "reason": result.reason})
-        print(f"seed {seed}: stage {total_ms:.1f} ms (predict {predict_ms:.1f}, select {select_ms:.1f} of which gate "
-              f"{gate_ms:.1f}); {'grasp' if result.grasps else result.reason}", flush=True)
+        rows.append(measure_scene(config, args.segmenter, seed, args.runs))
+        r = rows[-1]
+        print(f"seed {seed}: stage {r['stage_ms']:.1f} ms (predict {r['predict_ms']:.1f}, select {r['select_ms']:.1f} "
+              f"of which gate {r['gate_ms']:.1f}); {'grasp' if r['picked'] else r['reason']}", flush=True)
     median = statistics.median(r["stage_ms"] for r in rows)
     verdict = "meets" if median <= TARGET_MS else "misses"
     print(f"perception stage per 320x240 frame: median {median:.1f} ms over {len(rows)} scenes ({verdict} the "
