@@ -66,19 +66,25 @@ def test_the_ml_package_does_not_even_name_drake():
     assert not hits
 
 
-def test_module_level_imports_have_no_cycles():
-    modules = {module_name(p): p for p in project_files()}
+def import_graph(files: list[Path], include_function_level: bool = True) -> dict[str, set[str]]:
+    """module -> the project modules it imports (``from a import b`` resolved to the module that holds b),
+    at module level and, with ``include_function_level``, inside functions too."""
+    modules = {module_name(p): p for p in files}
     graph = {}
     for name, path in modules.items():
         edges = set()
         for target, _, top_level in imports(path):
-            if not top_level:
+            if not (top_level or include_function_level):
                 continue
             while target and target not in modules:  # ``from a import b``: b may be a name in a
                 target = target.rpartition(".")[0]
             if target and target != name:
                 edges.add(target)
         graph[name] = edges
+    return graph
+
+
+def cycles_of(graph: dict[str, set[str]]) -> list[str]:
     state: dict[str, int] = {}
     cycles = []
 
@@ -94,7 +100,25 @@ def test_module_level_imports_have_no_cycles():
     for node in sorted(graph):
         if node not in state:
             visit(node, [node])
-    assert not cycles, "import cycles:\n" + "\n".join(cycles)
+    return cycles
+
+
+def test_imports_have_no_cycles_not_even_inside_functions():
+    cycles = cycles_of(import_graph(project_files()))
+    assert not cycles, "import cycles (function-level imports included):\n" + "\n".join(cycles)
+
+
+def test_a_cycle_made_of_function_level_imports_is_found(tmp_path, monkeypatch):
+    """The fixture: a imports b at module level, b imports a inside a function; the test sees the cycle."""
+    package = tmp_path / "wastegan"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("from wastegan import b\n")
+    (package / "b.py").write_text("def f():\n    from wastegan.a import g\n    return g\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    files = sorted(package.glob("*.py"))
+    assert cycles_of(import_graph(files)) == ["wastegan.a -> wastegan.b -> wastegan.a"]
+    assert cycles_of(import_graph(files, include_function_level=False)) == []
 
 
 def _fresh(code: str) -> dict:

@@ -1,4 +1,5 @@
-"""Independent runs as Ray tasks with a GPU request: the cells of a segmenter sweep, and GAN runs.
+"""Independent runs as Ray tasks with a GPU request: the helpers every kind of run shares, and GAN runs
+(the cells of a segmenter sweep use the same helpers from ``wastegan.seg.sweep``).
 
 Each task asks for ``num_gpus`` GPUs (a fraction shares one; 0 runs on CPUs) and one CPU; Ray places the
 tasks on the GPUs of the machine, or of the cluster at ``address``, and gives each its GPUs through
@@ -47,13 +48,13 @@ def ray_session(address: str | None = None) -> Iterator[Any]:
             ray.shutdown()
 
 
-def _one_thread() -> None:
+def one_thread() -> None:
     import torch
 
     torch.set_num_threads(1)
 
 
-def _check_gpus(ray, per_task: float, option: str) -> None:
+def check_gpus(ray, per_task: float, option: str) -> None:
     """A task asking for more GPUs than the cluster has would wait forever: say so instead."""
     have = float(ray.cluster_resources().get("GPU", 0))
     if per_task > have:
@@ -61,7 +62,7 @@ def _check_gpus(ray, per_task: float, option: str) -> None:
                          f"use {option} 0 to run on CPUs")
 
 
-def _wait_all(ray, refs: dict[Any, Any]) -> Iterator[tuple[Any, Any]]:
+def wait_all(ray, refs: dict[Any, Any]) -> Iterator[tuple[Any, Any]]:
     """(key, result) as the tasks finish; a failed task cancels the others and raises its error."""
     pending = list(refs)
     try:
@@ -75,50 +76,6 @@ def _wait_all(ray, refs: dict[Any, Any]) -> Iterator[tuple[Any, Any]]:
 
 
 # --- sweep cells ------------------------------------------------------------------------------------
-
-
-def _cell_task(cfg: dict, cell: dict, out: str, real: str, sources: dict, tests: dict, finetune: bool, device: str,
-               after: Any = None) -> dict:
-    """One sweep cell in a Ray worker (``after``: the real-only cell it starts from, already finished)."""
-    from wastegan.config import from_dict
-    from wastegan.seg.sweep import Cell, run_cell
-    from wastegan.seg.train import TrainConfig
-
-    _one_thread()
-    return run_cell(from_dict(TrainConfig, cfg), Cell(**cell), Path(out), Path(real),
-                    {k: Path(v) for k, v in sources.items()}, {k: Path(v) for k, v in tests.items()}, finetune,
-                    progress=False, device=device)
-
-
-def run_cells_on_ray(cfg, todo: list, total: int, out: Path, real: Path, sources: dict[str, Path],
-                     tests: dict[str, Path], finetune: bool, device: str = "auto", gpus_per_cell: float = 1.0,
-                     address: str | None = None) -> Iterator[tuple[int, dict]]:
-    """Run ``todo`` ([(plan index, Cell)]) as Ray tasks; yield (plan index, test.json) as they finish."""
-    from wastegan.config import to_dict
-    from wastegan.seg.sweep import REAL_ONLY
-
-    with ray_session(address) as ray:
-        _check_gpus(ray, gpus_per_cell, "--gpus-per-cell")
-        task = ray.remote(num_gpus=gpus_per_cell, num_cpus=1, max_retries=0)(_cell_task)
-        common = dict(cfg=to_dict(cfg), out=str(out), real=str(real), sources={k: str(v) for k, v in sources.items()},
-                      tests={k: str(v) for k, v in tests.items()}, finetune=finetune, device=device)
-        base: dict[tuple, Any] = {}
-        refs: dict[Any, tuple[int, Any]] = {}
-        # real-only cells first: a fine-tuned cell takes its real-only cell's result as an argument, so Ray
-        # starts it when that one has finished
-        for index, cell in sorted(todo, key=lambda item: (item[1].source != REAL_ONLY, item[0])):
-            key = (cell.arch, cell.encoder, cell.seed)
-            after = base.get(key) if finetune and cell.ratio > 0 else None
-            ref = task.remote(cell=dataclasses.asdict(cell), after=after, **common)
-            if cell.source == REAL_ONLY:
-                base[key] = ref
-            refs[ref] = (index, cell)
-        print(f"ray: {len(refs)} cell(s) submitted, {gpus_per_cell:g} GPU(s) each; cluster has "
-              f"{ray.cluster_resources().get('GPU', 0):g} GPU(s), {ray.cluster_resources().get('CPU', 0):g} CPU(s)")
-        for (index, cell), result in _wait_all(ray, refs):
-            print(f"[{index + 1}/{total}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed} "
-                  f"done on {result.get('device')}")
-            yield index, result
 
 
 # --- GAN runs ---------------------------------------------------------------------------------------
@@ -158,7 +115,7 @@ def train_gan_run(run: GanRun | dict, device: str = "auto", amp: bool = False, p
 
 
 def _gan_task(run: dict, device: str, amp: bool) -> dict:
-    _one_thread()
+    one_thread()
     return train_gan_run(run, device, amp, progress=False)
 
 
@@ -179,11 +136,11 @@ def train_gan_runs(runs: list[GanRun | dict], executor: str = "ray", gpus_per_ru
     if not gpus_per_run >= 0:
         raise ValueError(f"gpus_per_run must be >= 0, got {gpus_per_run}")
     with ray_session(address) as ray:
-        _check_gpus(ray, gpus_per_run, "--gpus-per-run")
+        check_gpus(ray, gpus_per_run, "--gpus-per-run")
         task = ray.remote(num_gpus=gpus_per_run, num_cpus=1, max_retries=0)(_gan_task)
         refs = {task.remote(dataclasses.asdict(r), device, amp): i for i, r in enumerate(runs)}
         summaries: dict[int, dict] = {}
-        for i, summary in _wait_all(ray, refs):
+        for i, summary in wait_all(ray, refs):
             print(f"gan run {runs[i].out}: {summary['steps']} steps on {summary.get('device')}")
             summaries[i] = summary
     return [summaries[i] for i in range(len(runs))]

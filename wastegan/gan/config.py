@@ -15,6 +15,7 @@ from wastegan.classes import NUM_CLASSES
 from wastegan.config import from_dict, load_yaml, to_dict
 
 PRESET_DIR = Path(__file__).parent / "presets"
+CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"  # the training checkpoint (train.py writes, generate.py reads)
 
 
 @dataclasses.dataclass

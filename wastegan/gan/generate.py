@@ -22,10 +22,9 @@ from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
 from wastegan.data.layout import DatasetError, frame_is_complete, read_meta, write_frame, write_meta
 from wastegan.device import resolve_device
-from wastegan.gan.config import GanConfig, config_from_dict
+from wastegan.gan.config import CHECKPOINT_FORMAT, GanConfig, config_from_dict
 from wastegan.gan.generator import Generator, build_generator
 from wastegan.gan.sampling import render_samples
-from wastegan.gan.train import CHECKPOINT_FORMAT
 from wastegan.hashing import file_sha256
 from wastegan.torch_files import load_torch_file
 

@@ -55,7 +55,7 @@ from wastegan.config import save_yaml, to_dict
 from wastegan.device import autocast_forward, check_amp, resolve_device, rng_states, set_rng_states
 from wastegan.distributed import DistContext, current, rank_seed
 from wastegan.gan.augment import diff_augment, parse_policy
-from wastegan.gan.config import GanConfig, config_from_dict
+from wastegan.gan.config import CHECKPOINT_FORMAT, GanConfig, config_from_dict
 from wastegan.gan.discriminator import Discriminator, MultiScalePatchDiscriminator
 from wastegan.gan.generator import Generator, build_generator
 from wastegan.gan.guard import ClassShareAnchor, mask_entropy, range_loss, straight_through_one_hot
@@ -73,7 +73,6 @@ from wastegan.gan.real_data import RealBatches
 from wastegan.gan.sampling import render_samples, sample_grid
 from wastegan.torch_files import load_torch_file
 
-CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"
 CHECKPOINT_NAME = "checkpoint.pt"
 
 

@@ -30,6 +30,7 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
 from wastegan.data.layout import list_frames
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
+from wastegan.remote import check_gpus, one_thread, ray_session, wait_all
 from wastegan.seg.data import check_synthetic_compatible
 from wastegan.seg.models import canonical_arch, canonical_encoder, model_slug
 from wastegan.seg.train import RunFolderError, TrainConfig, recorded_config, train_segmenter
@@ -282,7 +284,6 @@ def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str 
             finished[index] = run_cell(cfg, cell, out, real, src, tests, finetune, progress, device)
             _write_results(out, record, done(), tests)
     else:
-        from wastegan.remote import run_cells_on_ray
 
         for index, result in run_cells_on_ray(cfg, todo, len(cells), out, real, src, tests, finetune, device,
                                               gpus_per_cell, address):
@@ -310,3 +311,44 @@ def _write_results(out: Path, record: dict[str, Any], cells: list[dict[str, Any]
                 where = "real test split" if name == PRIMARY_TEST else f"test split of {name}"
                 plot_miou_vs_ratio(rows, out / f"miou_vs_ratio{suffix}.png", f"mIoU vs synthetic ratio ({where})")
     return results
+
+
+# --- cells as Ray tasks (wastegan.remote's helpers) -------------------------------------------------
+
+def _cell_task(cfg: dict, cell: dict, out: str, real: str, sources: dict, tests: dict, finetune: bool, device: str,
+               after: Any = None) -> dict:
+    """One sweep cell in a Ray worker (``after``: the real-only cell it starts from, already finished)."""
+    from wastegan.config import from_dict
+
+    one_thread()
+    return run_cell(from_dict(TrainConfig, cfg), Cell(**cell), Path(out), Path(real),
+                    {k: Path(v) for k, v in sources.items()}, {k: Path(v) for k, v in tests.items()}, finetune,
+                    progress=False, device=device)
+
+
+def run_cells_on_ray(cfg, todo: list, total: int, out: Path, real: Path, sources: dict[str, Path],
+                     tests: dict[str, Path], finetune: bool, device: str = "auto", gpus_per_cell: float = 1.0,
+                     address: str | None = None) -> Iterator[tuple[int, dict]]:
+    """Run ``todo`` ([(plan index, Cell)]) as Ray tasks; yield (plan index, test.json) as they finish."""
+    with ray_session(address) as ray:
+        check_gpus(ray, gpus_per_cell, "--gpus-per-cell")
+        task = ray.remote(num_gpus=gpus_per_cell, num_cpus=1, max_retries=0)(_cell_task)
+        common = dict(cfg=to_dict(cfg), out=str(out), real=str(real), sources={k: str(v) for k, v in sources.items()},
+                      tests={k: str(v) for k, v in tests.items()}, finetune=finetune, device=device)
+        base: dict[tuple, Any] = {}
+        refs: dict[Any, tuple[int, Any]] = {}
+        # real-only cells first: a fine-tuned cell takes its real-only cell's result as an argument, so Ray
+        # starts it when that one has finished
+        for index, cell in sorted(todo, key=lambda item: (item[1].source != REAL_ONLY, item[0])):
+            key = (cell.arch, cell.encoder, cell.seed)
+            after = base.get(key) if finetune and cell.ratio > 0 else None
+            ref = task.remote(cell=dataclasses.asdict(cell), after=after, **common)
+            if cell.source == REAL_ONLY:
+                base[key] = ref
+            refs[ref] = (index, cell)
+        print(f"ray: {len(refs)} cell(s) submitted, {gpus_per_cell:g} GPU(s) each; cluster has "
+              f"{ray.cluster_resources().get('GPU', 0):g} GPU(s), {ray.cluster_resources().get('CPU', 0):g} CPU(s)")
+        for (index, cell), result in wait_all(ray, refs):
+            print(f"[{index + 1}/{total}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed} "
+                  f"done on {result.get('device')}")
+            yield index, result
