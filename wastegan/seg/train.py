@@ -295,9 +295,11 @@ class PhotometricPolicy:
 
 
 # "mild": the former default; "strong": also another light's colour, another camera's response, noise and blur
-# (robustness to a cell's camera and light without any of its frames in training)
+# (robustness to a cell's camera and light without any of its frames in training); "medium" halfway between
 PHOTOMETRIC_POLICIES = {
     "mild": PhotometricPolicy(),
+    "medium": PhotometricPolicy(brightness=0.3, contrast=0.25, saturation=0.35, white_balance=0.1, gamma=1.25,
+                                noise=0.02, blur_prob=0.2),
     "strong": PhotometricPolicy(brightness=0.4, contrast=0.3, saturation=0.4, white_balance=0.15, gamma=1.4,
                                 noise=0.03, blur_prob=0.3),
 }
