@@ -29,7 +29,8 @@ def trial(
     contaminant: str = typer.Option(None, "--class", help="Contaminant class id 1..4 or name (default: seed % 4)."),
     paper_only: bool = typer.Option(False, "--paper-only", help="A scene with paper only (false-positive test)."),
     html: Path = typer.Option(None, "--html", help="Write a self-contained Meshcat replay of the trial here."),
-    out: Path = typer.Option(Path("sim_trial"), "--out", help="Folder for record.json, montage.png and the configs."),
+    out: Path = typer.Option(Path("out/sim_trial"), "--out", help="Folder for record.json, montage.png and the "
+                                                                  "configs."),
     config: Path = typer.Option(None, "--config", help="Cell config YAML (default: the packaged 'lab' preset)."),
     grasp_config: Path = typer.Option(None, "--grasp-config", help="GraspParams YAML (default: sized to the cup)."),
 ) -> None:
