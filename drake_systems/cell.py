@@ -241,11 +241,14 @@ def segmenter_system(segmenter, station: SortingStation) -> System:
     return SegmenterSystem(segmenter, width, height)
 
 
-def resolve_grasp_params(grasp_params, segmenter):
-    """``grasp_params`` with their region threshold resolved for ``segmenter``: an explicit
-    ``region_threshold`` stays; None takes the checkpoint's stored operating point (fitted on its validation
-    frames); a learned segmenter without one (a checkpoint made before operating points) falls back to
-    ``GraspParams.threshold``, with a log line saying so. The ground truth needs none (it scores 1)."""
+def resolve_grasp_params(grasp_params, segmenter, config: SortingCellConfig | None = None):
+    """``grasp_params`` with what they leave to the cell filled in: the cup radius (None: ``config``'s
+    ``suction.radius``, the cup's one owner) and the region threshold for ``segmenter`` (an explicit
+    ``region_threshold`` stays; None takes the checkpoint's stored operating point, fitted on its validation
+    frames; a learned segmenter without one, a checkpoint made before operating points, falls back to
+    ``GraspParams.threshold``, with a log line saying so; the ground truth needs none: it scores 1)."""
+    if grasp_params.cup_radius_m is None and config is not None:
+        grasp_params = grasp_params.replace(cup_radius_m=config.suction.radius)
     if grasp_params.region_threshold is not None or not hasattr(segmenter, "predict"):
         return grasp_params
     operating_point = getattr(segmenter, "operating_point", None)
@@ -269,7 +272,7 @@ def add_application(builder, station: SortingStation, *, segmenter="oracle", gra
 
     config = station.config
     grasp_params = resolve_grasp_params(grasp_params if grasp_params is not None else config.default_grasp_params(),
-                                        segmenter)
+                                        segmenter, config)
     overrides = dict(systems or {})
     unknown = sorted(set(overrides) - set(APPLICATION_SYSTEMS))
     if unknown:
@@ -564,7 +567,9 @@ class SortingCell:
         start = time.perf_counter()
         builder = DiagramBuilder()
         grasp_params = grasp_params if grasp_params is not None else self.grasp_params
-        # GraspParams.cup_radius_m sizes the physical cup too (suction model, collision geometry, IK)
+        if grasp_params.cup_radius_m is None:  # the cell's cup (suction.radius) is the radius's owner
+            grasp_params = grasp_params.replace(cup_radius_m=self.config.suction.radius)
+        # a radius given in GraspParams (sim tune searches it) sizes the physical cup too
         config = self.config.with_cup_radius(grasp_params.cup_radius_m)
         station = builder.AddSystem(SortingStation(config, spec, self.meshcat))
         if replay_q is not None:

@@ -75,6 +75,8 @@ from pydrake.geometry import AddContactMaterial, Cylinder, ProximityProperties, 
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.multibody.plant import CoulombFriction, ExternallyAppliedSpatialForce
+
+from wastegan.grasp.params import DEFAULT_CUP_RADIUS_M
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
@@ -86,7 +88,7 @@ _MEMO_TOLERANCE = 1e-4  # (m) lip motion on the target below which the lip queri
 class SuctionParams:
     """Suction-cup geometry and vacuum model (SI units)."""
 
-    radius: float = 0.015  # lip radius r (m)
+    radius: float = DEFAULT_CUP_RADIUS_M  # lip radius r (m): the cell's cup, which GraspParams read
     pressure: float = 60_000.0  # vacuum pressure difference P (Pa); F_max = P pi r^2 = 42 N at r = 15 mm
     max_gap: float = 0.006  # lip gap (m) at which a lip point no longer closes at all
     seal_tolerance: float = 0.003  # lip gap (m) the compliant lip closes completely

@@ -153,6 +153,20 @@ def test_cup_radius_of_the_grasp_params_sizes_the_physical_cup(oracle_cell):
     assert oracle_cell.cup.params.radius == 0.015
 
 
+def test_a_cell_yaml_cup_radius_is_the_cup_when_the_grasp_params_leave_it_out(tmp_path):
+    """The cup radius has one owner, the cell's suction config: grasp parameters from a YAML without
+    cup_radius_m do not resize the cup back to a default."""
+    config_path, grasp_path = tmp_path / "cell.yaml", tmp_path / "grasp.yaml"
+    config_path.write_text("suction:\n  radius: 0.02\n")
+    grasp_path.write_text("threshold: 0.6\n")
+    config = SortingCellConfig.from_yaml(config_path)
+    params = GraspParams.from_yaml(grasp_path)
+    assert params.cup_radius_m is None
+    cell = build_sorting_cell(config, segmenter="oracle", grasp_params=params)
+    assert cell.cup.params.radius == 0.02 and cell.systems["suction"].params.radius == 0.02
+    assert cell.systems["grasp_selector"].params.cup_radius_m == 0.02  # the erosion uses the same cup
+
+
 def test_a_scene_still_moving_is_settled_longer_before_the_robot_looks():
     from pydrake.systems.analysis import Simulator
 

@@ -18,6 +18,7 @@ from wastegan.config import load_yaml, save_yaml, to_dict
 SCORE_TYPES = ("softmax", "logit")
 METHODS = ("fast", "reference")
 CHOICES = ("erosion", "seal")
+DEFAULT_CUP_RADIUS_M = 0.015  # the suction cup's lip radius unless a cell config says otherwise (its one owner)
 DECISIONS = ("region", "point")
 THINNING_KERNELS = ("square", "cross")
 
@@ -27,8 +28,10 @@ class GraspParams:
     """Parameters of suction grasp-point selection.
 
     cup_radius_m       suction-cup radius; the class mask is eroded by a disk of this radius in pixels,
-                       r_px = f * cup_radius_m / z, with z the median valid depth over the object. The
-                       sorting cell builds its physical cup with this radius too.
+                       r_px = f * cup_radius_m / z, with z the median valid depth over the object. None (the
+                       default): the cup of the cell these parameters run in (its ``suction.radius``, which
+                       the cell fills in), or ``DEFAULT_CUP_RADIUS_M`` outside a cell. A value given here
+                       sizes the cell's physical cup too (``sim tune`` searches it so).
     score_type         "softmax" (probability of the object's class at the point) or "logit" (raw logit).
     threshold          points scoring below this are dropped (a probability for softmax, a logit otherwise).
     min_area_px        connected components with fewer pixels are ignored (segmentation specks).
@@ -70,7 +73,7 @@ class GraspParams:
     wall_margin_m      the gate's inset from the bin walls (metres).
     """
 
-    cup_radius_m: float = 0.015
+    cup_radius_m: float | None = None
     score_type: str = "softmax"
     threshold: float = 0.5
     min_area_px: int = 50
@@ -98,7 +101,8 @@ class GraspParams:
         # Normalise YAML/CLI spellings (lists, ints for floats) before checking.
         if isinstance(self.classes, (list, tuple)):
             object.__setattr__(self, "classes", tuple(self.classes))
-        _positive(self, "cup_radius_m")
+        if self.cup_radius_m is not None:
+            _positive(self, "cup_radius_m")
         _choice(self, "score_type", SCORE_TYPES)
         _finite(self, "threshold")
         if self.score_type == "softmax" and not 0.0 <= float(self.threshold) <= 1.0:
@@ -142,7 +146,9 @@ class GraspParams:
             _bad(self, "workspace_gate", "true or false")
         _finite(self, "min_height_m", minimum=0.0)
         _finite(self, "wall_margin_m", minimum=0.0)
-        for name in ("cup_radius_m", "threshold", "nominal_depth_m", "fallback_radius_px",
+        if self.cup_radius_m is not None:
+            object.__setattr__(self, "cup_radius_m", float(self.cup_radius_m))
+        for name in ("threshold", "nominal_depth_m", "fallback_radius_px",
                      "approach_offset_m", "descend_offset_m", "max_approach_tilt_deg", "seal_min_valid_share",
                      "min_height_m", "wall_margin_m"):
             object.__setattr__(self, name, float(getattr(self, name)))
@@ -159,6 +165,11 @@ class GraspParams:
 
     def replace(self, **changes: Any) -> GraspParams:
         return dataclasses.replace(self, **changes)
+
+    @property
+    def cup_radius(self) -> float:
+        """The cup radius in force: ``cup_radius_m``, else ``DEFAULT_CUP_RADIUS_M``."""
+        return DEFAULT_CUP_RADIUS_M if self.cup_radius_m is None else self.cup_radius_m
 
     @property
     def region_score_threshold(self) -> float:

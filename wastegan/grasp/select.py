@@ -219,12 +219,12 @@ def _cup_radius_px(comp: Component, depth: np.ndarray | None, camera: PinholeCam
         return params.fallback_radius_px
     focal = 0.5 * (camera.fx + camera.fy)
     if depth is None:
-        return float(focal * params.cup_radius_m / params.nominal_depth_m)
+        return float(focal * params.cup_radius / params.nominal_depth_m)
     z = depth[comp.frame_slice()][comp.mask]
     z = z[valid_depth(z)]
     if z.size == 0:
         return None
-    return float(focal * params.cup_radius_m / _median(z))
+    return float(focal * params.cup_radius / _median(z))
 
 
 def _median(values: np.ndarray) -> float:
@@ -244,7 +244,7 @@ def _detail(counts: dict[str, int], params: GraspParams, best_rejected: float | 
         parts.append(f"{counts['no_depth_components']} component(s) without valid depth")
     if counts["cup_too_large"]:
         parts.append(f"{counts['cup_too_large']} component(s) too small for the cup "
-                     f"(cup_radius_m={params.cup_radius_m:g})")
+                     f"(cup radius {params.cup_radius:g} m)")
     if counts["below_threshold"] and by_region:
         parts.append(f"{counts['below_threshold']} region(s) below region threshold "
                      f"{params.region_score_threshold:g}" + (f" (best {best_rejected:.3g})" if best_rejected is not None
