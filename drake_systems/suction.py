@@ -75,10 +75,10 @@ from pydrake.geometry import AddContactMaterial, Cylinder, ProximityProperties, 
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.multibody.plant import CoulombFriction, ExternallyAppliedSpatialForce
-
-from wastegan.grasp.params import DEFAULT_CUP_RADIUS_M
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from wastegan.grasp.params import DEFAULT_CUP_RADIUS_M
 
 NO_BODY = -1.0  # attached_body output when nothing is held
 _MEMO_TOLERANCE = 1e-4  # (m) lip motion on the target below which the lip queries are reused
