@@ -16,7 +16,7 @@ from trials_standin import StandInRunner
 
 import drake_systems.trials.tune as tune_module
 from drake_systems.trials.protocol import build_protocol
-from drake_systems.trials.tune import SEARCH_SPACE, SOFTMAX_THRESHOLD, STUDY_NAME, search_space, tune
+from drake_systems.trials.tune import SEARCH_SPACE, SOFTMAX_THRESHOLD, STUDY_NAME, best_params_name, search_space, tune
 from wastegan.grasp.params import GraspParams
 
 TESTS_DIR = Path(__file__).parent
@@ -63,7 +63,7 @@ def test_the_study_stores_the_front_and_answers_any_max_fpr_without_simulating(r
     best = summary["best"]
     feasible = [t for t in trials if t["fpr"] <= 0.5]
     assert best["a_g"] == max(t["a_g"] for t in feasible) and best["fpr"] <= 0.5
-    assert GraspParams.from_yaml(out / "best_params.yaml").to_dict() == GraspParams(
+    assert GraspParams.from_yaml(out / best_params_name(0.5)).to_dict() == GraspParams(
         **{**best["grasp_params"], "classes": tuple(best["grasp_params"]["classes"])}).to_dict()
     assert (out / "tradeoff.png").stat().st_size > 0
 
@@ -74,9 +74,10 @@ def test_the_study_stores_the_front_and_answers_any_max_fpr_without_simulating(r
         ok = [t for t in trials if t["fpr"] <= max_fpr]
         if ok:
             assert again["best"]["a_g"] == max(t["a_g"] for t in ok) and again["best"]["fpr"] <= max_fpr
-            assert (out / "best_params.yaml").is_file()
+            assert (out / best_params_name(max_fpr)).is_file()
         else:  # no feasible point: nothing passes for an answer
-            assert again["best"] is None and not again["feasible"] and not (out / "best_params.yaml").exists()
+            assert again["best"] is None and not again["feasible"] and not (out / best_params_name(max_fpr)).exists()
+    assert (out / best_params_name(0.5)).is_file()  # each limit has its own file: the 0.5 answer is still there
     tune("standin", out, n_trials=N_TRIALS, max_fpr=0.5, runner_factory=no_simulation, **TOY)  # restore
 
     # the same study with another protocol would mix incomparable trials
@@ -234,6 +235,6 @@ def test_a_trial_whose_runs_all_errored_stops_the_study_and_writes_no_answer(tmp
 
     with pytest.raises(BatchFailed, match="no trial of the batch"):
         tune("standin", tmp_path, n_trials=2, max_fpr=0.5, runner_factory=crashing, **TOY)
-    assert not (tmp_path / "best_params.yaml").exists() and not (tmp_path / "tune_summary.json").exists()
+    assert not list(tmp_path.glob("best_params*.yaml")) and not (tmp_path / "tune_summary.json").exists()
     study = optuna.load_study(study_name=STUDY_NAME, storage=f"sqlite:///{tmp_path / 'study.db'}")
     assert [t.state.name for t in study.trials] == ["FAIL"]  # never a complete trial with A_G = FPR = 0

@@ -150,7 +150,8 @@ def trials(
 def tune_command(
     segmenter: str = typer.Option(..., help="Checkpoint (.pt) or 'oracle'."),
     trials: int = typer.Option(..., "--trials", min=1, help="Completed Optuna trials the study should hold."),
-    out: Path = typer.Option(..., help="Output folder: study.db, tradeoff.png, best_params.yaml, tune_summary.json."),
+    out: Path = typer.Option(..., help="Output folder: study.db, tradeoff.png, best_params_fpr<F>.yaml, "
+                                       "tune_summary.json."),
     runs_per_trial: int = typer.Option(8, min=1, help="Contaminant runs per Optuna trial (fixed scenes)."),
     paper_only_runs: int = typer.Option(4, min=1, help="Paper-only runs per Optuna trial (for FPR)."),
     max_fpr: float = typer.Option(0.2, min=0.0, max=1.0,
@@ -180,7 +181,7 @@ def tune_command(
     import time
 
     from drake_systems.trials.results import BatchFailed
-    from drake_systems.trials.tune import tune
+    from drake_systems.trials.tune import best_params_name, tune
     from wastegan.grasp.params import GraspParams
 
     started = time.monotonic()
@@ -220,9 +221,12 @@ def tune_command(
     if summary["best"] is None:
         lowest = summary["lowest_fpr"]
         fail(f"no trial met FPR <= {max_fpr:g} (the lowest FPR is {lowest['fpr']:.3f}, trial #{lowest['number']}, "
-             f"A_G {lowest['a_g']:.3f}); best_params.yaml not written. Relax --max-fpr or run more --trials; "
+             f"A_G {lowest['a_g']:.3f}); {best_params_name(max_fpr)} not written. Relax --max-fpr or run more "
+             f"--trials; "
              f"the front is in {out / 'tradeoff.png'}", code=1)
-    wrote("best params", out / "best_params.yaml")
+    for warning in summary.get("warnings", []):
+        print(f"warning: {warning}")
+    wrote("best params", out / summary["best_params"])
 
 
 def _rate(rate: dict | None) -> str:

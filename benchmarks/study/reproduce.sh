@@ -345,7 +345,7 @@ if [ "$TUNE_TRIALS" -gt 0 ]; then
   for s in "${segmenters[@]}"; do
     role=${s%% *}; spec=${s#* }; name=${spec%%=*}; ckpt=${spec#*=}
     [ "$role" = oracle ] && continue
-    params=$WORK/tune/$role/best_params.yaml
+    params=$WORK/tune/$role/best_params_fpr$FPR_LIMIT.yaml  # sim tune names it by --max-fpr (as %g)
     if [ -z "${tuned_role[$role]+set}" ]; then
       tuned_role[$role]=1
       stage "tune_$role" $WG sim tune --segmenter "$ckpt" --trials "$TUNE_TRIALS" --max-fpr "$FPR_LIMIT" \

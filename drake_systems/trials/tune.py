@@ -245,7 +245,8 @@ def tune(
     ``max_fpr``; optionally check it on held-out scenes.
 
     Writes OUT/study.db (unless ``storage`` names another Optuna storage URL), OUT/tradeoff.png,
-    OUT/tune_summary.json and, when a trial meets ``max_fpr``, OUT/best_params.yaml; returns the summary.
+    OUT/tune_summary.json and, when a trial meets ``max_fpr``, OUT/best_params_fpr<max_fpr>.yaml (one file per
+    limit asked for); returns the summary.
     ``runner_factory`` maps a ``GraspParams`` to a trial runner (default: the sorting cell with
     ``segmenter``; its checkpoint is loaded here first, so a bad file fails before anything is written).
     Raises ``BatchFailed`` when a trial's batch ran nothing to its end (the study stops; that trial is
@@ -410,21 +411,27 @@ def choose(rows: list[dict[str, Any]], max_fpr: float) -> dict[str, Any] | None:
 
 
 def write_tuning_outputs(study, out: Path, max_fpr: float) -> dict[str, Any]:
-    """tune_summary.json, tradeoff.png and (when a trial meets ``max_fpr``) best_params.yaml, from the
+    """tune_summary.json, tradeoff.png and (when a trial meets ``max_fpr``) its best_params file, from the
     stored trials alone."""
     rows = trial_rows(study)
     if not rows:
         raise ValueError(f"{out}: the study has no completed trial yet")
     best = choose(rows, max_fpr)
     front = pareto_front(rows)
-    best_file = out / "best_params.yaml"
+    best_file = out / best_params_name(max_fpr)  # one file per --max-fpr: another query does not overwrite it
+    warnings = []
     if best is not None:
         GraspParams(**_as_params(best["grasp_params"])).to_yaml(best_file)
+        if best["a_g"] <= 0:
+            warnings.append(f"the chosen point never sorts a contaminant (A_G 0 at FPR {best['fpr']:.3f}): with "
+                            f"{len(rows)} trials no point with A_G > 0 meets FPR <= {max_fpr:g}; run more --trials "
+                            f"or relax --max-fpr")
     else:
-        # A file left by a query with another max_fpr would pass for this one's answer.
         best_file.unlink(missing_ok=True)
         lowest = min(r["fpr"] for r in rows)
-        log.warning("no trial met FPR <= %s (lowest FPR %.3f); best_params.yaml not written", max_fpr, lowest)
+        log.warning("no trial met FPR <= %s (lowest FPR %.3f); %s not written", max_fpr, lowest, best_file.name)
+    for warning in warnings:
+        log.warning("%s", warning)
     summary = {
         "objective": "A_G / FPR front (maximise A_G, minimise FPR); operating point: highest A_G with FPR <= max_fpr",
         "incomplete_runs": "counted as failures (contaminant not sorted, paper-only run picked)",
@@ -433,6 +440,7 @@ def write_tuning_outputs(study, out: Path, max_fpr: float) -> dict[str, Any]:
         "feasible": best is not None,
         "best": best,
         "best_params": best_file.name if best is not None else None,
+        "warnings": warnings,
         "front": [r["number"] for r in front],
         "lowest_fpr": min(rows, key=lambda r: (r["fpr"], -r["a_g"], r["number"])),
         "tradeoff": "tradeoff.png",
@@ -441,6 +449,11 @@ def write_tuning_outputs(study, out: Path, max_fpr: float) -> dict[str, Any]:
     tradeoff_plot(summary, out / "tradeoff.png")
     write_json(out / "tune_summary.json", summary)
     return summary
+
+
+def best_params_name(max_fpr: float) -> str:
+    """The file the operating point for ``max_fpr`` is written to, e.g. ``best_params_fpr0.1.yaml``."""
+    return f"best_params_fpr{max_fpr:g}.yaml"
 
 
 def _as_params(data: dict[str, Any]) -> dict[str, Any]:
