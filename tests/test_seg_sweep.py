@@ -133,8 +133,11 @@ def test_cli_train_then_eval(data, tmp_path):
 def test_default_preset_is_the_measured_recipe():
     cfg = load_preset("default")
     assert (cfg.arch, cfg.encoder, cfg.decoder_channels, cfg.scale, cfg.crop, cfg.epochs, cfg.batch_size) == (
-        "Unet", "resnet18", (128, 64, 32, 16, 8), 160, 64, 80, 16)
-    assert load_preset("default", arch="DeepLabV3Plus", encoder="tu-mobilenetv3_large_100").decoder_channels is None
+        "Unet", "tu-tf_efficientnet_lite2", (128, 64, 32, 16, 8), 160, 64, 40, 16)
+    assert (cfg.encoder_weights, cfg.encoder_lr_scale, cfg.photometric) == ("imagenet", 0.25, "medium")
+    other = load_preset("default", arch="DeepLabV3Plus", encoder="tu-mobilenetv3_large_100")
+    assert other.decoder_channels is None and other.encoder_weights is None  # no ImageNet file for it
+    assert load_preset("default", encoder="tu-tf_efficientnet_lite0").encoder_weights == "imagenet"
     assert (cfg.crops_per_frame, cfg.scale_jitter, cfg.focus_prob, cfg.calibrate) == (8, (0.8, 1.25), 0.5, True)
     tiny = load_preset("tiny")
     assert (tiny.scale, tiny.crop, tiny.crops_per_frame, tiny.scale_jitter, tiny.focus_prob, tiny.calibrate) == (
