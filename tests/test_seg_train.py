@@ -299,3 +299,27 @@ def test_another_network_takes_the_recipe_but_not_the_head_options(tmp_path):
     assert (other.arch, other.decoder_channels, other.epochs) == ("DeepLabV3Plus", None, 7)
     assert load_preset(preset, arch="DeepLabV3Plus", atrous_rates=[1, 2, 3]).atrous_rates == (1, 2, 3)
     assert own.for_model("Unet", "resnet18").decoder_channels is None
+
+
+def test_seg_calibrate_gives_an_older_checkpoint_its_operating_point(trained, toy, tmp_path):
+    """A checkpoint without an operating point (made before them) gets temperature and operating point from
+    `wastegan seg calibrate`; the weights are untouched; a bad precision is one error line."""
+    from typer.testing import CliRunner
+
+    from wastegan_cli import app
+
+    out, _ = trained
+    old = torch.load(out / "best.pt", weights_only=True)
+    old["operating_point"] = None
+    torch.save(old, tmp_path / "old.pt")
+    runner = CliRunner()
+    result = runner.invoke(app, ["seg", "calibrate", "--checkpoint", str(tmp_path / "old.pt"), "--data", str(toy),
+                                 "--out", str(tmp_path / "new.pt")])
+    assert result.exit_code == 0, result.output
+    assert "region threshold" in result.output
+    new = torch.load(tmp_path / "new.pt", weights_only=True)
+    assert new["operating_point"]["fitted_on"] == "val" and new["calibration"]["temperature"] > 0
+    assert all(torch.equal(new["state_dict"][k], old["state_dict"][k]) for k in old["state_dict"])
+    bad = runner.invoke(app, ["seg", "calibrate", "--checkpoint", str(tmp_path / "old.pt"), "--data", str(toy),
+                              "--precision", "1.5"])
+    assert bad.exit_code == 2 and "error:" in bad.output and "--precision" in bad.output
