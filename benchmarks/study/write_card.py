@@ -50,6 +50,16 @@ def loss_text(config: dict[str, Any]) -> str:
     return text
 
 
+def init_text(config: dict[str, Any]) -> str:
+    """How the run's encoder started and was fine-tuned, as the card states it."""
+    weights = config.get("encoder_weights")
+    if weights == "imagenet":
+        scale = config.get("encoder_lr_scale", 1.0)
+        return (f"encoder from the installed ImageNet weights (`--encoder-weights imagenet`; wastegan.pretrained), "
+                f"fine-tuned at {scale:g} x the decoder's learning rate")
+    return "random initialisation (no pretrained weights)" if weights is None else f"encoder weights from {weights}"
+
+
 def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> str:
     config = json.loads((cell / "run.json").read_text())["config"]
     summary = json.loads((cell / "summary.json").read_text())
@@ -59,8 +69,8 @@ def card(name: str, role: dict[str, Any], cell: Path, study: dict[str, Any]) -> 
         f"# Segmenter `{name}`",
         "",
         f"{config['arch']} / {config['encoder']} at scale {config['scale']} (frames resized to that short side) on "
-        f"{config['crop']}² training patches, {config['crops_per_frame']} per frame per epoch; random initialisation "
-        f"(no pretrained weights), {config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
+        f"{config['crop']}² training patches, {config['crops_per_frame']} per frame per epoch; {init_text(config)}, "
+        f"{config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} "
         f"wd {config['weight_decay']} with OneCycle, loss {loss_text(config)}, seed {summary['seed']}. "
         f"Best validation mIoU {summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); "
         "this checkpoint holds those weights.",
@@ -175,15 +185,23 @@ def run_card(name: str, run: Path, tests: dict[str, Path]) -> str:
         f"{config['arch']} / {config['encoder']} at scale {config['scale']} (frames resized to that short side; "
         f"inference on the whole frame) trained on {config['crop']}² patches, {config['crops_per_frame']} per frame "
         f"per epoch (scale jitter {config['scale_jitter']}, contaminant-centred with probability "
-        f"{config['focus_prob']}); random initialisation (no pretrained weights), {config['epochs']} epochs, batch "
-        f"{config['batch_size']}, AdamW lr {config['lr']} wd {config['weight_decay']} with OneCycle, class "
-        f"weighting `{config['class_weighting']}`, seed {summary['seed']}. Best validation mIoU "
+        f"{config['focus_prob']}); {init_text(config)}; colour augmentation `{config.get('photometric', 'mild')}`; "
+        f"{config['epochs']} epochs, batch {config['batch_size']}, AdamW lr {config['lr']} wd "
+        f"{config['weight_decay']} with OneCycle, class weighting `{config['class_weighting']}`, seed "
+        f"{summary['seed']}. Best validation mIoU "
         f"{summary['best_val_miou']:.3f} (epoch {summary['best_epoch']}); this checkpoint holds those weights.",
     ]
     if calibration:
         lines += ["", f"Softmax temperature {calibration['temperature']:.3f}, fitted on the validation split "
                       f"(validation ECE {calibration['ece_before']:.3f} -> {calibration['ece_after']:.3f}); the "
                       "checkpoint's logits are divided by it, so a softmax threshold is a probability."]
+    point = summary.get("operating_point")
+    if point:
+        lines += ["", f"Operating point: region threshold {point['region_threshold']:.2f}, the lowest at which "
+                      f"{100 * point['precision']:.0f} % (target {100 * point['target_precision']:.0f} %) of the "
+                      f"{point['regions_kept']} decided regions kept on the validation frames are right (recall "
+                      f"{point['recall']:.2f} of the right ones); the robot cell's grasp selector uses it unless "
+                      "`region_threshold` is set."]
     lines += ["", "## Data", "", f"- real: the {data['n_real']} frames of `{data['real']}` (train split); "
               "validation on its val split"]
     if data.get("synthetic"):
