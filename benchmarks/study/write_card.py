@@ -171,7 +171,10 @@ def commands_for(run: Path) -> list[str]:
         commands += [train, *export, f"wastegan gan generate --checkpoint {gen['checkpoint']} --n {gen['n']} --seed "
                                      f"{gen['seed']}{weights} --out {data['synthetic']}"]
     synthetic = f" --synthetic {data['synthetic']} --ratio {data['ratio']:g}" if data.get("synthetic") else ""
-    commands.append(f"wastegan seg train --real {data['real']}{synthetic} --seed {config['seed']} --out {run}")
+    if data.get("synthetic") and config.get("epoch_size", "all") != "all":
+        synthetic += f" --epoch-size {config['epoch_size']}"
+    commands.append(f"wastegan seg train --real {data['real']}{synthetic} --seed {config['seed']} --out {run}"
+                    "  # the default preset (docs/SEGMENTER.md)")
     return commands
 
 
