@@ -105,7 +105,10 @@ def predict(
             raise FileNotFoundError(f"segmenter checkpoint not found: {ckpt} (or pass --checkpoint oracle)")
         from wastegan.seg import Segmenter
 
-        pred, logits = Segmenter.load(ckpt).predict(rgb)
+        segmenter = Segmenter.load(ckpt)
+        pred, logits = segmenter.predict(rgb)
+        # the checkpoint's operating point (fitted on its validation frames) unless the params set one
+        grasp_params = grasp_params.with_operating_point(segmenter.operating_point)
 
     depth_m = _read_depth(depth) if depth else None
     if depth_m is not None and depth_m.shape != rgb.shape[:2]:
