@@ -22,10 +22,13 @@ from wastegan.classes import CLASS_NAMES
 
 
 def read_run(folder: Path) -> dict:
-    summary = json.loads((folder / "summary.json").read_text())
-    curve = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    row = {"folder": str(folder), "best_val": summary["best_val_miou"], "best_epoch": summary["best_epoch"],
-           "epochs": summary["epochs"], "train_s": summary["train_seconds"],
+    """A run's figures; a folder with ``seg eval`` results only (a shipped checkpoint evaluated) has no
+    training figures."""
+    summary = json.loads((folder / "summary.json").read_text()) if (folder / "summary.json").is_file() else {}
+    metrics = folder / "metrics.jsonl"
+    curve = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()] if metrics.is_file() else []
+    row = {"folder": str(folder), "best_val": summary.get("best_val_miou"), "best_epoch": summary.get("best_epoch"),
+           "epochs": summary.get("epochs"), "train_s": summary.get("train_seconds"),
            "ece": (summary.get("calibration") or {}).get("ece_after"),
            "region_threshold": (summary.get("operating_point") or {}).get("region_threshold"),
            "curve": [(r["epoch"], r["val_miou"]) for r in curve]}
@@ -74,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
                      f" | {fmt([r.get('lab_miou') for r in runs])} | {fmt([r.get('plant_ece') for r in runs], 4)} | "
                      f"{fmt([r.get('region_threshold') for r in runs], 2)} | {fmt([r['train_s'] for r in runs], 0)} |")
         if len(runs) > 1:
-            lines.append(f"| {name}, per seed | | " + ", ".join(f"{r['best_val']:.3f}" for r in runs) + " | " +
+            lines.append(f"| {name}, per seed | | " + ", ".join(f"{r['best_val'] or float('nan'):.3f}" for r in runs)
+                         + " | " +
                          ", ".join(f"{r.get('plant_miou', float('nan')):.3f}" for r in runs) + " | " +
                          " | ".join(", ".join(f"{r.get('plant_iou', {}).get(c, float('nan')):.3f}" for r in runs)
                                     for c in contaminants) + " | " +
@@ -94,9 +98,11 @@ def main(argv: list[str] | None = None) -> int:
         fig, ax = plt.subplots(figsize=(9, 5))
         for i, (name, runs) in enumerate(groups.items()):
             for j, r in enumerate(runs):
+                if not r["curve"]:
+                    continue
                 epochs, values = zip(*r["curve"])
                 ax.plot(epochs, values, color=f"C{i % 10}", lw=1.2, alpha=0.9 if j == 0 else 0.5,
-                        label=name if j == 0 else None)
+                        label=name.replace("**", "") if j == 0 else None)
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation mIoU (plant val)")
         ax.grid(alpha=0.3)
