@@ -133,3 +133,18 @@ def test_workspace_refuses_impossible_volumes():
         Workspace((0, 0), (0.5, 0.5), 0.0, 0.001)
     with pytest.raises(ValueError, match="median_px"):
         Workspace((0, 0), (0.5, 0.5), 0.0, 0.2, median_px=4)
+
+
+def test_holes_on_a_shiny_object_take_its_regions_verdict(cell):
+    """A can's specular top returns no depth over most of it: those pixels stay in the workspace with the
+    rest of the object's region, while holes on a floor region stay out."""
+    camera, depth, points, workspace = cell
+    obj, floor = _region(points, "object"), _region(points, "floor")
+    holey = depth.copy()
+    ys, xs = np.nonzero(obj)
+    holes = np.zeros_like(obj)
+    holes[ys[: len(ys) * 2 // 5], xs[: len(xs) * 2 // 5]] = True  # 40 % of the object without a reading
+    holey[holes] = np.nan
+    holey[floor & (np.arange(floor.shape[1])[None, :] % 2 == 0)] = np.nan
+    inside = workspace.pixel_mask(holey, camera, where=obj | floor)
+    assert inside[obj].mean() > 0.95 and not inside[floor].any()

@@ -7,10 +7,11 @@ standing at least ``min_height_m`` above its floor are pickable. The bin floor, 
 the rest of the cell are then never candidates, whatever a segmenter paints on them.
 
 Depth from a time-of-flight sensor is noisy (about 1.3 mm at 0.8 m), quantised to 1 mm and has holes on
-specular or dark surfaces. The gate therefore reads a median-filtered depth (``median_px``: the median of
-the valid readings in a square window; holes are skipped, never filled with guesses) and takes a pixel as
-in the workspace when that filtered point is. A pixel with no valid reading in its window is outside: no
-3-D pose could be given to a grasp there anyway.
+specular or dark surfaces. The gate therefore reads a median-filtered depth (``median_px``, on whole
+millimetres; ``filtered_depth``) and takes a pixel as in the workspace when that filtered point is. A pixel
+with no reading takes the verdict of most readings of its connected region (a shiny can's holes are not
+cut out of the can; the bin floor's holes stay out); no depth is invented for it, so a grasp there still
+needs readings around it for its 3-D pose.
 """
 
 from __future__ import annotations
@@ -85,12 +86,24 @@ class Workspace:
     def pixel_mask(self, depth: np.ndarray, camera: PinholeCamera, where: np.ndarray | None = None) -> np.ndarray:
         """(H, W) bool: the pixels whose median-filtered depth deprojects into the workspace; with ``where``
         (an (H, W) bool), only those pixels are tested (the rest are False): the grasp selector asks about
-        the pixels of the pickable classes only."""
+        the pixels of the pickable classes only. A pixel without a reading (a hole: shiny metal returns
+        none) takes the verdict of the connected region of ``where`` it lies in: inside when most of that
+        region's readings are, so a can's specular top is not cut out of the can."""
         smooth = filtered_depth(depth, self.median_px)
-        ok = valid_depth(smooth) if where is None else valid_depth(smooth) & where
+        valid = valid_depth(smooth)
+        ok = valid if where is None else valid & where
         v, u = np.nonzero(ok)
         inside = np.zeros(smooth.shape, dtype=bool)
         inside[v, u] = self.contains(camera.deproject(u, v, smooth[v, u]))
+        holes = (~valid) if where is None else (~valid & where)
+        if holes.any():
+            regions = where if where is not None else np.ones(smooth.shape, dtype=bool)
+            n, blobs = cv2.connectedComponents(regions.astype(np.uint8), connectivity=8)
+            readings = np.bincount(blobs[ok], minlength=n)
+            in_volume = np.bincount(blobs[inside], minlength=n)
+            majority = in_volume * 2 > readings
+            majority[0] = False  # the pixels outside ``where``
+            inside |= holes & majority[blobs]
         return inside
 
     def to_dict(self) -> dict[str, Any]:
