@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from drake_systems.failures import STAGES, UNCLASSIFIED
+from drake_systems.failures import STAGES, UNCLASSIFIED, stage_of
 from drake_systems.trials.metrics import METRICS, summarize
 from drake_systems.trials.runner import safe_name
 from wastegan.atomic import save_figure, write_json, write_text
+from wastegan.classes import CLASS_COLORS, CLASS_NAMES
 
 METRIC_LABELS = {"a_c": "A_C", "a_g": "A_G", "fpr": "FPR", "fpr_lifted": "FPR_lifted"}
 INCOMPLETE_WORDS = {"exclude": "are excluded from the rates", "fail": "count as failures (FPR: as picks)"}
@@ -142,37 +143,50 @@ def bar_plot(summary: dict[str, Any], path: Path) -> None:
     save_figure(fig, path)
 
 
-def montage(rows: list[dict[str, Any]], out: Path, name: str, path: Path) -> bool:
-    """Sample successes and failures of one segmenter from the per-trial thumbnails; False if none."""
+def montage(rows: list[dict[str, Any]], out: Path, name: str, path: Path, successes: int = MONTAGE_PER_KIND,
+            failures: int = MONTAGE_PER_KIND, columns: int = MONTAGE_PER_KIND) -> bool:
+    """Sample successes and failures of one segmenter from the per-trial thumbnails (camera view | predicted
+    classes, the grasp pixel ringed), captioned with the run, the contaminant class, and for a failure its
+    stage, category and measurements; a class-colour legend below. False if there is no thumbnail."""
     import cv2
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
 
     def success(row):
         return bool(row["grasp_success"]) if not row["paper_only"] else not row["picked"]
 
     with_thumbs = [r for r in rows if r.get("thumbnail") and (out / r["thumbnail"]).is_file()]
-    wins = [r for r in with_thumbs if r["status"] == "ok" and success(r)][:MONTAGE_PER_KIND]
-    losses = [r for r in with_thumbs if r["status"] == "ok" and not success(r)][:MONTAGE_PER_KIND]
+    wins = [r for r in with_thumbs if r["status"] == "ok" and success(r)][:successes]
+    losses = [r for r in with_thumbs if r["status"] == "ok" and not success(r)][:failures]
     if not wins and not losses:
         return False
-    fig, axes = plt.subplots(2, MONTAGE_PER_KIND, figsize=(4.2 * MONTAGE_PER_KIND, 5.0), squeeze=False)
-    for r, (kind, picked) in enumerate((("success", wins), ("failure", losses))):
-        for c in range(MONTAGE_PER_KIND):
-            ax = axes[r][c]
-            ax.axis("off")
-            if c >= len(picked):
-                continue
-            row = picked[c]
+    n_rows = sum(-(-len(group) // columns) for group in (wins, losses) if group)
+    fig, axes = plt.subplots(n_rows, columns, figsize=(4.4 * columns, 3.6 * n_rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    slot = 0
+    for kind, group in (("success", wins), ("failure", losses)):
+        for i, row in enumerate(group):
+            ax = axes.flat[slot + i]
             image = cv2.cvtColor(cv2.imread(str(out / row["thumbnail"])), cv2.COLOR_BGR2RGB)
             ax.imshow(image)
-            what = "paper only" if row["paper_only"] else f"class {row['contaminant_class']}"
-            reason = textwrap.shorten(row.get("failure_reason") or "", width=120, placeholder="...")
-            detail = "" if kind == "success" else "\n" + "\n".join(textwrap.wrap(reason, 45))
-            ax.set_title(f"{kind}: {row['run_id']} ({what}){detail}", fontsize=8)
+            what = "paper only" if row["paper_only"] else CLASS_NAMES[row["contaminant_class"]]
+            title = f"{kind}: {row['run_id']} ({what})"
+            if kind == "failure":
+                category = row.get("failure_category") or "unclassified"
+                stage = stage_of(category)
+                detail = textwrap.shorten(str(row.get("failure_detail") or ""), width=110, placeholder="...")
+                title += f"\n{stage + ': ' if stage else ''}{category}\n" + "\n".join(textwrap.wrap(detail, 52))
+            ax.set_title(title, fontsize=7.5, loc="left")
+        slot += -(-len(group) // columns) * columns if group else 0
+    fig.legend(handles=[Patch(color=np.asarray(CLASS_COLORS[c]) / 255.0, label=CLASS_NAMES[c])
+                        for c in range(len(CLASS_NAMES))], loc="lower center", ncol=len(CLASS_NAMES), fontsize=8,
+               title="predicted class (right half of each picture; white ring: the grasp pixel)", title_fontsize=8)
     fig.suptitle(name)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
     save_figure(fig, path)
     return True
 
