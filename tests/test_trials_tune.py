@@ -54,7 +54,7 @@ def test_the_study_stores_the_front_and_answers_any_max_fpr_without_simulating(r
     for t in trials:  # per-run outcomes and scores are stored with every trial
         assert len(t["runs"]) == 5 and {r["run_id"] for r in t["runs"]} == {"c000", "c001", "c002", "p000", "p001"}
         assert t["rates"]["fpr"]["n"] == 2 and t["rates"]["a_g"]["n"] == 3
-        threshold = t["grasp_params"]["threshold"]
+        threshold = t["grasp_params"]["region_threshold"]  # region decisions: the region threshold is searched
         assert 0.3 - 1e-9 <= threshold <= 0.9999 + 1e-9 and t["grasp_params"]["score_type"] == "softmax"
     front = [t for t in trials if t["number"] in summary["front"]]
     for t in trials:  # nothing off the front dominates a front point

@@ -42,7 +42,8 @@ class StandInRunner:
         if not self.grasp_params:
             return self.skill, 1.0 - self.skill
         p = self.grasp_params
-        return min(1.0, 0.2 + 30 * p["cup_radius_m"]), 1.0 - p["threshold"] if p["score_type"] == "softmax" else 0.5
+        threshold = p["region_threshold"] if p.get("region_threshold") is not None else p["threshold"]
+        return min(1.0, 0.2 + 30 * p["cup_radius_m"]), 1.0 - threshold if p["score_type"] == "softmax" else 0.5
 
     def build(self) -> dict:
         if self.build_log:

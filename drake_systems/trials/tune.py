@@ -83,7 +83,8 @@ log = logging.getLogger(__name__)
 
 def search_space(segmenter: str) -> dict[str, tuple[float, float, bool]]:
     """The searched fields for ``segmenter`` ("oracle" or a checkpoint): the common ones, plus a softmax
-    probability threshold for a learned segmenter (the oracle's score is 1 everywhere)."""
+    probability threshold for a learned segmenter (the oracle's score is 1 everywhere): the region threshold
+    under region decisions, the point threshold under ``decision: point``."""
     space = dict(SEARCH_SPACE)
     if segmenter != "oracle":
         space["threshold"] = (*SOFTMAX_THRESHOLD, True)  # log scale in 1 - threshold
@@ -96,7 +97,9 @@ def suggest_params(trial, base: GraspParams, space: dict[str, tuple[float, float
     for name, (low, high, log_scale) in space.items():
         if name == "threshold":  # a probability: drawn as its complement, 1 - threshold
             complement = trial.suggest_float("threshold_complement", 1.0 - high, 1.0 - low, log=log_scale)
-            changes["threshold"] = 1.0 - complement
+            # with region decisions (the default) the region threshold is the one in force: the search
+            # replaces the segmenter's stored operating point with each proposal
+            changes["region_threshold" if base.decision == "region" else "threshold"] = 1.0 - complement
             changes["score_type"] = "softmax"
         elif isinstance(getattr(base, name), int):
             changes[name] = trial.suggest_int(name, int(low), int(high), log=log_scale)
