@@ -154,6 +154,18 @@ def test_readme_station_example_runs_from_another_folder(tmp_path):
 
 
 @pytest.mark.slow
+def test_readme_first_example_sorts_the_can_and_prints_what_the_readme_says(tmp_path):
+    """The README's first Python block: the shipped segmenter in the cell, one trial, `True True None`."""
+    script = tmp_path / "first_example.py"
+    script.write_text(readme_block("no_aug.pt"))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split()[-3:] == ["True", "True", "None"]
+
+
+@pytest.mark.slow
 def test_own_advance_to_loop_reproduces_run_trial(config):
     """The steps with a loop of one's own on a diagram of one's own give run_trial's record."""
     from pydrake.systems.analysis import Simulator
