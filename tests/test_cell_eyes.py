@@ -58,3 +58,25 @@ def test_a_grasp_on_paper_is_blamed_on_perception_with_what_it_lies_on():
     assert record.failure_category == Failure.GRASP_OFF_TARGET.value
     assert "on paper, object" in record.failure_detail and "the contaminant is object" in record.failure_detail
     assert stage_of(record.failure_category) == "perception"
+
+
+def test_the_operating_point_travels_in_the_checkpoint_and_an_old_one_falls_back(caplog):
+    """A learned segmenter's stored region threshold is the cell's; one without (a checkpoint made before
+    operating points) falls back to GraspParams.threshold with a log line; an explicit value wins; the
+    oracle needs none; the cup radius comes from the cell's suction config."""
+    import logging
+    from types import SimpleNamespace
+
+    from drake_systems.cell import resolve_grasp_params
+
+    config = SortingCellConfig.preset("lab")
+    fitted = SimpleNamespace(predict=lambda rgb: None, operating_point={"region_threshold": 0.81}, path="new.pt")
+    assert resolve_grasp_params(GraspParams(), fitted, config).region_threshold == pytest.approx(0.81)
+    assert resolve_grasp_params(GraspParams(), fitted, config).cup_radius_m == config.suction.radius
+    assert resolve_grasp_params(GraspParams(region_threshold=0.6), fitted, config).region_threshold == 0.6
+    old = SimpleNamespace(predict=lambda rgb: None, operating_point=None, path="old.pt")
+    with caplog.at_level(logging.WARNING, logger="drake_systems.cell"):
+        params = resolve_grasp_params(GraspParams(threshold=0.7), old, config)
+    assert params.region_threshold == pytest.approx(0.7)
+    assert "old.pt has no stored operating point" in caplog.text
+    assert resolve_grasp_params(GraspParams(), "oracle", config).region_threshold is None
