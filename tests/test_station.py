@@ -157,7 +157,7 @@ def test_readme_station_example_runs_from_another_folder(tmp_path):
 def test_readme_first_example_sorts_the_can_and_prints_what_the_readme_says(tmp_path):
     """The README's first Python block: the shipped segmenter in the cell, one trial, `True True None`."""
     script = tmp_path / "first_example.py"
-    script.write_text(readme_block("no_aug.pt"))
+    script.write_text(readme_block("a metal can sorted"))
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
                          timeout=600)
