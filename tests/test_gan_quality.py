@@ -197,6 +197,10 @@ def test_pair_consistency_of_a_gan_checkpoint(tiny_study, gan_at_segmenter_scale
     pc = measure_pair_consistency(real_root=root, segmenter=features, checkpoint=gan_at_segmenter_scale, n=6)
     assert 0.0 <= pc["pair_consistency_miou"] <= 1.0 and 0.0 < pc["real_patch_miou"] <= 1.0
     assert pc["ratio_to_real"] == pytest.approx(pc["pair_consistency_miou"] / pc["real_patch_miou"])
+    # beside each figure its chance floor: masks against other samples' images
+    assert pc["above_chance_miou"] == pytest.approx(pc["pair_consistency_miou"] - pc["shuffled_miou"])
+    assert pc["real_above_chance_miou"] == pytest.approx(pc["real_patch_miou"] - pc["real_shuffled_miou"])
+    assert set(pc["shuffled_iou"]) == set(pc["pair_consistency_iou"]) and "rolled" in pc["floor"]
     assert (pc["scale"], pc["crop"], pc["n_generated"], pc["n_real"]) == (32, 32, 6, 6)
     assert pc["fake"]["kind"] == "gan_checkpoint" and set(pc["pair_consistency_iou"]) == set(pc["real_patch_iou"])
     again = measure_pair_consistency(real_root=root, segmenter=features, checkpoint=gan_at_segmenter_scale, n=6)
@@ -245,3 +249,19 @@ def test_pair_consistency_is_one_when_the_masks_are_the_segmenters_own_labels(ti
     saved = json.loads(out.read_text())
     assert saved["pair_consistency"]["pair_consistency_miou"] == pytest.approx(1.0)
     assert (saved["scale"], saved["crop"]) == (32, 32) and np.isfinite(saved["kid"])
+
+
+def test_the_shuffled_floor_is_chance_for_masks_that_ignore_their_images():
+    """Perfect pairs score 1 above a low floor; masks that do not follow their images score at the floor."""
+    from wastegan.gan.quality import labels_miou
+
+    rng = np.random.default_rng(0)
+    masks = np.zeros((40, 16, 16), np.int64)
+    for i in range(40):  # one object of class 1..4 per patch, at a random place
+        y, x = rng.integers(0, 10, 2)
+        masks[i, y:y + 6, x:x + 6] = 1 + i % 4
+    perfect = labels_miou(masks, masks)
+    floor = labels_miou(masks, np.roll(masks, 1, axis=0))
+    assert perfect["miou"] == pytest.approx(1.0) and floor["miou"] < 0.4
+    unrelated = masks[rng.permutation(40)]  # masks that ignore their own images
+    assert abs(labels_miou(masks, unrelated)["miou"] - floor["miou"]) < 0.15

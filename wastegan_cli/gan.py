@@ -319,7 +319,13 @@ def quality(
                                       synthetic_root=synthetic, real_split=real_split,
                                       synthetic_split=synthetic_split, n=n, seed=seed, ema=ema)
         result["pair_consistency"] = pc
-        print(f"pair consistency mIoU {pc['pair_consistency_miou']:.4f} vs real-patch mIoU {pc['real_patch_miou']:.4f}"
-              f" (ratio {pc['ratio_to_real']:.2f})")
+        ratio = pc["above_chance_ratio_to_real"]
+        print(f"pair consistency mIoU {pc['pair_consistency_miou']:.4f} (shuffled floor {pc['shuffled_miou']:.4f}) vs "
+              f"real-patch mIoU {pc['real_patch_miou']:.4f} (floor {pc['real_shuffled_miou']:.4f}); above chance "
+              f"{pc['above_chance_miou']:.4f} vs {pc['real_above_chance_miou']:.4f}"
+              + (f" (x{ratio:.2f})" if ratio is not None else ""))
+        print("per class, pair IoU / shuffled floor: " + ", ".join(
+            f"{c} {pc['pair_consistency_iou'][c]:.3f} / {pc['shuffled_iou'].get(c) or 0.0:.3f}"
+            for c in pc["pair_consistency_iou"] if pc["pair_consistency_iou"][c] is not None))
     write_json(out, result)
     wrote("quality", out)

@@ -42,7 +42,10 @@ records them.
 Pair consistency measures whether a generated mask belongs to its own image: a segmenter trained on real
 frames only labels the generated image, and the mIoU between its labels and the generated mask is
 reported beside the same segmenter's mIoU on real test patches of the same scale and size (the ceiling a
-perfectly consistent generator would reach).
+perfectly consistent generator would reach). Each comes with its chance floor, the same score with every
+mask paired with another sample's image (the set rolled by one): a class whose masks sit anywhere scores
+about its floor, and the agreement a generator owes to its images is the part above it
+(``above_chance_miou`` against the real patches' ``real_above_chance_miou``, per class ``iou_over_shuffled``).
 """
 
 from __future__ import annotations
@@ -357,12 +360,16 @@ def measure_kid(*, real_root: str | os.PathLike, features: str | os.PathLike,
 
 def patch_miou(segmenter, images: np.ndarray, masks: np.ndarray) -> dict[str, Any]:
     """mIoU (and per-class IoU) between ``masks`` and the segmenter's labels of ``images`` (patches at its scale)."""
+    return labels_miou(segmenter.predict_patches(images).argmax(1), masks)
+
+
+def labels_miou(labels: np.ndarray, masks: np.ndarray) -> dict[str, Any]:
+    """mIoU (and per-class IoU) between predicted ``labels`` (N, H, W) and ``masks`` (N, H, W)."""
     from wastegan.classes import CLASS_NAMES
     from wastegan.seg.metrics import ConfusionMatrix
 
     cm = ConfusionMatrix(len(CLASS_NAMES))
-    logits = segmenter.predict_patches(images)
-    for pred, mask in zip(logits.argmax(1), masks):
+    for pred, mask in zip(labels, masks):
         cm.update(pred.astype(np.uint8), mask)
     summary = cm.summary(CLASS_NAMES)
     return {"miou": summary["miou"], "iou": summary["iou"]}
@@ -388,12 +395,25 @@ def measure_pair_consistency(*, real_root: str | os.PathLike, segmenter: str | o
     if images is None:
         images, masks = dataset_crops(synthetic_root, synthetic_split, scale, crop, n, seed + 1, with_masks=True)
     real_images, real_masks = dataset_crops(real_root, real_split, scale, crop, n, seed, with_masks=True)
-    generated = patch_miou(seg, images, masks)
-    real = patch_miou(seg, real_images, real_masks)
+    labels, real_labels = (seg.predict_patches(x).argmax(1) for x in (images, real_images))
+    generated, real = labels_miou(labels, masks), labels_miou(real_labels, real_masks)
+    # the chance floor: each mask scored against another sample's image (the set rolled by one), so the
+    # figure above it is what the masks owe to their own images
+    shuffled = labels_miou(labels, np.roll(masks, 1, axis=0))
+    real_shuffled = labels_miou(real_labels, np.roll(real_masks, 1, axis=0))
+    above = generated["miou"] - shuffled["miou"]
+    real_above = real["miou"] - real_shuffled["miou"]
     return {
         "pair_consistency_miou": generated["miou"], "pair_consistency_iou": generated["iou"],
         "real_patch_miou": real["miou"], "real_patch_iou": real["iou"],
         "ratio_to_real": (generated["miou"] / real["miou"]) if real["miou"] else None,
+        "shuffled_miou": shuffled["miou"], "shuffled_iou": shuffled["iou"],
+        "real_shuffled_miou": real_shuffled["miou"], "real_shuffled_iou": real_shuffled["iou"],
+        "above_chance_miou": above, "real_above_chance_miou": real_above,
+        "above_chance_ratio_to_real": above / real_above if real_above > 0 else None,
+        "iou_over_shuffled": {c: (generated["iou"][c] / shuffled["iou"][c]) if shuffled["iou"].get(c) else None
+                              for c in generated["iou"] if generated["iou"].get(c) is not None},
+        "floor": "shuffled pairs: each mask against another sample's image (the set rolled by one)",
         "definition": "mIoU between generated masks and the labels a real-only segmenter gives the generated "
                       "images, beside that segmenter's mIoU on real patches of the same scale and size",
         "scale": scale, "crop": crop, "n_generated": int(len(images)), "n_real": int(len(real_images)),
