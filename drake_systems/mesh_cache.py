@@ -14,7 +14,8 @@ when its builder returned, so readers never see a half-written entry and concurr
 same key do not corrupt each other (the first rename wins; the loser's folder is discarded).
 
 Every entry gets its own folder because mesh exporters write materials and textures under fixed
-names next to the mesh (DESIGN.md, toolchain facts).
+names next to the mesh (trimesh's .obj export writes material.mtl and material_0.png whatever the mesh is
+called, so two meshes in one folder would overwrite each other's textures).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """PyTorch dataset over the layout, with the project's one scale convention.
 
-Scale and crop are kept apart (DESIGN.md):
+Scale and crop are kept apart (README, "Data layout"):
 
 - ``scale``: a frame is resized so that its short side is ``scale`` pixels (area/bilinear for images,
   nearest-neighbour ONLY for masks, so no invalid ids appear at edges);

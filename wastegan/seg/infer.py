@@ -3,7 +3,7 @@
     seg = Segmenter.load("best.pt")
     labels, logits = seg.predict(rgb)      # rgb (H, W, 3) uint8 -> (H, W) uint8, (C, H, W) float32
 
-Scale convention (DESIGN.md): the frame is resized so that its short side equals the checkpoint's
+Scale convention (README, "Data layout"): the frame is resized so that its short side equals the checkpoint's
 ``scale``, normalised, padded (edge replication, bottom/right) to a multiple of the encoder's output
 stride and run whole through the network (fully convolutional; training used ``crop``² patches at the
 same scale); the padding is cropped off the logits, which are divided by the checkpoint's softmax
