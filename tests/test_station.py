@@ -141,28 +141,28 @@ def readme_block(marker: str) -> str:
     return block
 
 
+def run_readme_block(marker: str, folder) -> list[str]:
+    """Run the README's Python block holding ``marker`` as a script from another folder; its stdout words."""
+    script = folder / "readme_example.py"
+    script.write_text(readme_block(marker))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, str(script)], cwd=folder, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return out.stdout.split()
+
+
 @pytest.mark.slow
 def test_readme_station_example_runs_from_another_folder(tmp_path):
     """The README's block: a user's LeafSystem instead of the segmenter, the public steps, AdvanceTo."""
-    script = tmp_path / "station_example.py"
-    script.write_text(readme_block("RaisedThingsSegmenter"))
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert out.stdout.split()[-4:] == ["True", "True", "True", "None"]  # picked, recognized, in the bin
+    words = run_readme_block("RaisedThingsSegmenter", tmp_path)
+    assert words[-4:] == ["True", "True", "True", "None"]  # picked, recognized, in the bin
 
 
 @pytest.mark.slow
 def test_readme_first_example_sorts_the_can_and_prints_what_the_readme_says(tmp_path):
     """The README's first Python block: the shipped segmenter in the cell, one trial, `True True None`."""
-    script = tmp_path / "first_example.py"
-    script.write_text(readme_block("a metal can sorted"))
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    assert out.stdout.split()[-3:] == ["True", "True", "None"]
+    assert run_readme_block("a metal can sorted", tmp_path)[-3:] == ["True", "True", "None"]
 
 
 @pytest.mark.slow
