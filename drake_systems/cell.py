@@ -566,9 +566,8 @@ class SortingCell:
 
         start = time.perf_counter()
         builder = DiagramBuilder()
-        grasp_params = grasp_params if grasp_params is not None else self.grasp_params
-        if grasp_params.cup_radius_m is None:  # the cell's cup (suction.radius) is the radius's owner
-            grasp_params = grasp_params.replace(cup_radius_m=self.config.suction.radius)
+        grasp_params = resolve_grasp_params(grasp_params if grasp_params is not None else self.grasp_params,
+                                            self.segmenter, self.config)
         # a radius given in GraspParams (sim tune searches it) sizes the physical cup too
         config = self.config.with_cup_radius(grasp_params.cup_radius_m)
         station = builder.AddSystem(SortingStation(config, spec, self.meshcat))

@@ -203,7 +203,13 @@ def _softmax(logits: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=0, keepdims=True)
 
 
-def _decide_region(comp: Component, scores: np.ndarray, classes: tuple[int, ...]) -> tuple[Component, float]:
+def region_labels(labels: np.ndarray, classes: tuple[int, ...]) -> np.ndarray:
+    """Labels whose connected components are the regions of ``decision: region``: every pixel of a pickable
+    class as ``classes[0]`` (a patch painted half rigid, half soft plastic is one region), the rest 0."""
+    return np.where(np.isin(labels, classes), classes[0], 0).astype(np.uint8)
+
+
+def decide_region(comp: Component, scores: np.ndarray, classes: tuple[int, ...]) -> tuple[Component, float]:
     """A region's class (the pickable class with the highest summed score over its pixels) and its score
     (the mean of that class's score over the region)."""
     ys, xs = np.nonzero(comp.mask)
@@ -309,7 +315,7 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     by_region = params.decision == "region" and logits is not None
     component_labels = labels
     if by_region:  # one region per connected patch of any pickable class; its class is decided below
-        component_labels = np.where(np.isin(labels, params.classes), params.classes[0], 0).astype(np.uint8)
+        component_labels = region_labels(labels, params.classes)
         probabilities = _softmax(logits) if params.score_type == "softmax" else logits.astype(np.float32)
     if params.method == "fast":
         comps, counts["small_components"] = components_fast(component_labels, params.classes, params.min_area_px)
@@ -339,7 +345,7 @@ def select_grasps(labels: np.ndarray, logits: np.ndarray | None, depth: np.ndarr
     for comp in comps:
         region_score = None
         if by_region:
-            comp, region_score = _decide_region(comp, probabilities, params.classes)
+            comp, region_score = decide_region(comp, probabilities, params.classes)
             if not region_score >= params.region_score_threshold:  # NaN fails too
                 counts["below_threshold"] += 1
                 rejected.append(Candidate((comp.x, comp.y), comp.class_id, region_score, 0.0, 0, comp.area,

@@ -24,6 +24,8 @@ import torch
 import torch.nn.functional as F
 
 from wastegan.classes import IGNORE_INDEX
+from wastegan.grasp.components import components_fast
+from wastegan.grasp.select import decide_region, region_labels
 from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD
 
 ECE_BINS = 15
@@ -138,27 +140,20 @@ THRESHOLD_GRID = tuple(round(0.30 + 0.01 * i, 2) for i in range(70))  # 0.30 ...
 
 def region_scores(logits: torch.Tensor, mask: torch.Tensor, min_area_px: int,
                   classes: tuple[int, ...]) -> list[tuple[float, bool]]:
-    """(score, correct) of every predicted region of one frame, decided as the grasp selector decides them
-    (``GraspParams.decision = "region"``): connected regions of the pickable classes of at least
-    ``min_area_px`` pixels, class = the pickable class of highest summed probability, score = its mean
-    probability; ``correct`` when most of the region's labelled pixels are of that class in the truth."""
-    import cv2
-
+    """(score, correct) of every predicted region of one frame, decided by the grasp selector's own rule
+    (``GraspParams.decision = "region"``: ``wastegan.grasp.select.decide_region`` over the components of
+    ``region_labels`` of at least ``min_area_px`` pixels); ``correct`` when most of the region's labelled
+    pixels are of its decided class in the truth."""
     probs = torch.softmax(logits.float(), 0).numpy()
     truth = mask.numpy()
-    pickable = np.isin(probs.argmax(0), classes).astype(np.uint8)
-    n, blobs, stats, _ = cv2.connectedComponentsWithStats(pickable, connectivity=8)
+    comps, _ = components_fast(region_labels(probs.argmax(0), classes), classes, min_area_px)
     out = []
-    for i in range(1, n):
-        if stats[i, cv2.CC_STAT_AREA] < min_area_px:
-            continue
-        inside = blobs == i
-        per_class = probs[list(classes)][:, inside]
-        best = int(np.argmax(per_class.sum(axis=1)))
-        labelled = truth[inside]
+    for comp in comps:
+        comp, score = decide_region(comp, probs, classes)
+        labelled = truth[comp.frame_slice()][comp.mask]
         labelled = labelled[labelled != IGNORE_INDEX]
-        correct = bool(labelled.size and np.count_nonzero(labelled == classes[best]) * 2 > labelled.size)
-        out.append((float(per_class[best].mean()), correct))
+        correct = bool(labelled.size and np.count_nonzero(labelled == comp.class_id) * 2 > labelled.size)
+        out.append((score, correct))
     return out
 
 
