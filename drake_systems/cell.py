@@ -150,6 +150,7 @@ class TrialRecord:
     failure_detail: str | None = None  # the measurements behind the category
     lifted: bool = False  # the vacuum held an object when the lift began (on a paper-only scene: paper lifted)
     settle_retries: int = 0  # how often the settle was extended because the scene still moved
+    paper_share: float | None = None  # share of the pixels inside the bin that saw paper when the robot looked
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
@@ -165,6 +166,7 @@ class Observation:
     gt_instances: np.ndarray  # (H, W) int32 scene object index per pixel, -1 = none
     initial_positions: list[np.ndarray]  # p_W of every scene object (spec order)
     settled: Any = None  # the SettleResult that led here (None: not settled by ``settle``)
+    paper_share: float | None = None  # of the pixels that see inside the bin, the share on paper (scene.bin_paper_share)
 
 
 @dataclasses.dataclass
@@ -345,13 +347,14 @@ class SortingTrial:
     def observe(self, simulator, settled=None) -> Observation:
         """Step 2: record the ground truth of the view the planner is about to get (arm parked) and
         start the attempt now."""
-        from drake_systems.scene import labels_to_instances
+        from drake_systems.scene import bin_paper_share, labels_to_instances
 
         context = simulator.get_mutable_context()
-        rgb, _, label = self.station.render(context)
+        rgb, depth, label = self.station.render(context, sensor_depth=False)
+        instances = labels_to_instances(label, self.scene) - 1
         observation = Observation(time=context.get_time(), rgb=rgb, gt_classes=self.station.labels_to_classes(label),
-                                  gt_instances=labels_to_instances(label, self.scene) - 1,
-                                  initial_positions=self.station.body_positions(context), settled=settled)
+                                  gt_instances=instances, initial_positions=self.station.body_positions(context),
+                                  settled=settled, paper_share=bin_paper_share(self.spec, depth, instances))
         planner, planner_context = self._planner(context)
         planner.set_start_time(planner_context, observation.time)
         return observation
@@ -496,7 +499,8 @@ class SortingTrial:
             final_phase=str(phase), timings=timings, segmenter=self.segmenter_name,
             settled=True if settled is None else bool(settled.settled), failure_category=category,
             failure_detail=detail, lifted=held is not None,
-            settle_retries=0 if settled is None else int(getattr(settled, "retries", 0)))
+            settle_retries=0 if settled is None else int(getattr(settled, "retries", 0)),
+            paper_share=None if observation.paper_share is None else round(observation.paper_share, 4))
 
 
 # --------------------------------------------------------------------------------------------- the cell

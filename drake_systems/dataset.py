@@ -44,7 +44,9 @@ from drake_systems.scene import (
     SURFACE_VERSION,
     SceneSpec,
     build_physics,
+    bin_paper_share,
     labels_to_classes,
+    labels_to_instances,
     nominal_camera,
     sample_scene,
     settle,
@@ -98,8 +100,10 @@ class _Clock:
 
 
 def render_frame(spec: SceneSpec, cache: MeshCache | None = None, renderer: FrameRenderer | None = None) -> dict:
-    """Settle and render one scene: {"rgb", "depth", "mask", "settle", "timing", "cpu"}; timing and
-    cpu hold wall and CPU seconds of build (physics diagram), settle and render.
+    """Settle and render one scene: {"rgb", "depth", "mask", "instances", "paper_share", "settle", "timing",
+    "cpu"}; instances is the scene object index per pixel (-1 = none), paper_share the share of the
+    pixels inside the bin that see paper (``scene.bin_paper_share``; None without a bin), timing and cpu
+    the wall and CPU seconds of build (physics diagram), settle and render.
 
     Physics runs in a collision-only plant (``scene.build_physics``); the settled poses are drawn by
     ``renderer`` (a ``FrameRenderer`` kept across frames; a new one when None). The frame equals
@@ -118,9 +122,11 @@ def render_frame(spec: SceneSpec, cache: MeshCache | None = None, renderer: Fram
     rgb, depth, label = renderer.render(spec, poses)
     rgb = apply_effects(rgb, spec.effects)
     mask = labels_to_classes(label, world.handles)
+    instances = labels_to_instances(label, world.handles) - 1
+    share = bin_paper_share(spec, depth, instances) if spec.surface.kind == "bin" else None
     rendered = clock.lap()
     stages = {"build": build, "settle": settled, "render": rendered}
-    return {"rgb": rgb, "depth": depth, "mask": mask, "settle": result,
+    return {"rgb": rgb, "depth": depth, "mask": mask, "instances": instances, "paper_share": share, "settle": result,
             "timing": {k: v[0] for k, v in stages.items()}, "cpu": {k: v[1] for k, v in stages.items()}}
 
 
@@ -237,6 +243,7 @@ def produce_frame(preset: DomainPreset, split: str, seed: int, index: int, root:
     clock.lap()
     record = spec.to_dict()
     record["settle_result"] = to_dict(frame["settle"])
+    record["paper_share"] = frame["paper_share"]
     record["frame"] = {"split": split, "index": index, "seed": seed, "render_version": RENDER_VERSION}
     write_json(split_dir(root, split) / "scenes" / f"{name}.json", record)
     write_frame(root, split, name, frame["rgb"], frame["mask"], frame["depth"])

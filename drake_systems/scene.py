@@ -325,9 +325,75 @@ class _HeightMap:
         """Raise the map to the placed object's top on every cell it covers."""
         np.maximum.at(self.z, cells, z_origin + p[:, 2])
 
+    def inside(self, center, size) -> np.ndarray:
+        """Flat bool per cell: its centre lies within the axis-aligned rectangle (center, size)."""
+        ix, iy = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
+        xy = self.origin + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * self.cell
+        return (np.abs(xy - np.asarray(center, float)) < np.asarray(size, float) / 2).all(axis=1)
+
+    def bare(self) -> np.ndarray:
+        """Flat bool per cell: nothing placed over it yet."""
+        return self.z <= 0.0
+
 
 def height_class(height: float) -> int:
     return int(np.searchsorted(HEIGHT_CLASSES, height))
+
+
+def _candidate_spot(rng, points: np.ndarray, half: np.ndarray, area, surface, heights: _HeightMap, cfg):
+    """One random pose of an object (``points``: its hull surface points in B) within ``half`` of the work
+    area's centre: (z of the origin above the surface, covered cells, rotated points, xy, rpy)."""
+    tilt = np.radians(cfg.max_tilt_deg)
+    rpy = (float(rng.uniform(-tilt, tilt)), float(rng.uniform(-tilt, tilt)), float(rng.uniform(-np.pi, np.pi)))
+    p = points @ RollPitchYaw(*rpy).ToRotationMatrix().matrix().T
+    limit = half
+    if surface.wall_height > 0:  # keep the whole (rotated) object inside the bin walls
+        limit = np.maximum(half - np.abs(p[:, :2]).max(axis=0) - 0.002, 0.0)
+    xy = np.asarray(area.center) + rng.uniform(-limit, limit)
+    z_rel, cells = heights.rest_height(p, xy, cfg.drop_gap)
+    return z_rel, cells, p, xy, rpy
+
+
+def _place(spot, heights: _HeightMap, surface, class_id: int, mesh_seed: int, object_set: str) -> ObjectSpec:
+    """Commit a chosen ``_candidate_spot`` to the height map; its ObjectSpec."""
+    z_rel, cells, p, xy, rpy = spot
+    heights.commit(p, cells, z_rel)
+    return ObjectSpec(class_id, mesh_seed, (float(xy[0]), float(xy[1]), float(surface.height + z_rel)), rpy, object_set)
+
+
+def lay_paper(cfg, area, surface, heights: _HeightMap, seed: int, cache: MeshCache) -> list[ObjectSpec]:
+    """The paper layer of ``cfg.paper_layer`` (``presets.PaperLayerPreset``): flat sheets (paper meshes lower
+    than the crumpled/tall boundary of ``HEIGHT_CLASSES``) dropped one at a time,
+    each at the candidate spot that covers the most bare floor of the work area among those that rest at most
+    ``max_height`` above the floor (none such: the lowest spot; ties: the lowest), until
+    the layer's ``cover`` of the floor cells is under paper or ``max_sheets`` are down.
+
+    Its draws come from a stream of their own, so the clutter that drops after it draws the same items and
+    candidate spots as without a layer (which spot is the lowest then depends on the paper under it)."""
+    layer = cfg.paper_layer
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE1E, 0x9A9E7]))
+    # a layer of sheets, not of crumpled balls: meshes below the crumpled/tall boundary only
+    flat = [k for k in range(cfg.mesh_pool)
+            if load_object(BACKGROUND, k, cache, cfg.object_set).extents[2] < HEIGHT_CLASSES[1]]
+    if not flat:
+        raise ValueError(f"objects.paper_layer: none of the {cfg.mesh_pool} paper meshes of {cfg.object_set!r} "
+                         f"is flatter than {HEIGHT_CLASSES[1]} m")
+    floor = heights.inside(area.center, area.size)
+    half = np.asarray(area.size) / 2
+    sheets: list[ObjectSpec] = []
+    while len(sheets) < layer.max_sheets and 1.0 - heights.bare()[floor].mean() < layer.cover:
+        mesh_seed = flat[int(rng.integers(len(flat)))]
+        points = hull_surface_points(load_object(BACKGROUND, mesh_seed, cache, cfg.object_set), cache=cache)
+        bare = heights.bare() & floor
+        best, best_key = None, None
+        for _ in range(layer.candidates):
+            spot = _candidate_spot(rng, points, half, area, surface, heights, cfg)
+            # low enough first (a layer, not a pile), then the most bare floor, then the lowest
+            key = (spot[0] <= layer.max_height, int(bare[np.unique(spot[1])].sum()), -spot[0])
+            if best_key is None or key > best_key:
+                best, best_key = spot, key
+        sheets.append(_place(best, heights, surface, BACKGROUND, mesh_seed, cfg.object_set))
+    return sheets
 
 
 def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] | None = None,
@@ -374,8 +440,7 @@ def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] 
     area = preset.work_area
     surface = preset.surface
     heights = _HeightMap(area.center, area.size)
-    tilt = np.radians(cfg.max_tilt_deg)
-    objects = []
+    objects = [] if cfg.paper_layer is None else lay_paper(cfg, area, surface, heights, seed, cache)
     for k in drop_order:
         (class_id, mesh_seed), obj = items[k], loaded[k]
         half = np.asarray(area.size) / 2
@@ -384,20 +449,10 @@ def sample_scene(domain: str | DomainPreset, seed: int, contaminants: list[int] 
         points = hull_surface_points(obj, cache=cache)
         best = None
         for _ in range(cfg.candidates):  # the lowest of a few random spots: clutter spreads, no towers
-            rpy = (float(rng.uniform(-tilt, tilt)), float(rng.uniform(-tilt, tilt)), float(rng.uniform(-np.pi, np.pi)))
-            R = RollPitchYaw(*rpy).ToRotationMatrix().matrix()
-            p = points @ R.T
-            limit = half
-            if surface.wall_height > 0:  # keep the whole (rotated) object inside the bin walls
-                limit = np.maximum(half - np.abs(p[:, :2]).max(axis=0) - 0.002, 0.0)
-            xy = np.asarray(area.center) + rng.uniform(-limit, limit)
-            z_rel, cells = heights.rest_height(p, xy, cfg.drop_gap)
+            z_rel, cells, p, xy, rpy = _candidate_spot(rng, points, half, area, surface, heights, cfg)
             if best is None or z_rel < best[0]:
                 best = (z_rel, cells, p, xy, rpy)
-        z_rel, cells, p, xy, rpy = best
-        heights.commit(p, cells, z_rel)
-        z = surface.height + z_rel
-        objects.append(ObjectSpec(class_id, mesh_seed, (float(xy[0]), float(xy[1]), float(z)), rpy, cfg.object_set))
+        objects.append(_place(best, heights, surface, class_id, mesh_seed, cfg.object_set))
 
     texture_rng = np.random.default_rng(np.random.SeedSequence([int(rng.integers(surface.texture_pool)), 0x5F]))
     surface_spec = SurfaceSpec(
@@ -514,6 +569,25 @@ def labels_to_instances(label_image: np.ndarray, handles: SceneHandles) -> np.nd
     for label, index in handles.label_object.items():
         lut[label] = index + 1
     return lut[np.clip(np.asarray(label_image).astype(np.int32), 0, (1 << 15) - 1)]
+
+
+def bin_paper_share(spec: SceneSpec, depth: np.ndarray, instances: np.ndarray) -> float | None:
+    """Share of the pixels that see inside the pick bin that lie on paper: of the pixels whose 3-D point
+    (``depth``, exact metres along +z of ``spec.camera``) falls within the bin's inner footprint (the work
+    area, inside the walls), those whose object (``instances``: scene object index, -1 = none) is paper.
+    The bin floor, contaminants and the walls' inner faces make up the rest. None when no pixel sees the bin."""
+    depth = np.asarray(depth, float)
+    camera = spec.camera.scaled(depth.shape[1], depth.shape[0])
+    v, u = np.indices(depth.shape)
+    finite = np.isfinite(depth)
+    p_W = camera.deproject(u[finite], v[finite], depth[finite])
+    half = np.asarray(spec.surface.work_size, float) / 2.0
+    inside = (np.abs(p_W[:, :2] - np.asarray(spec.surface.work_center, float)) < half).all(axis=1)
+    if not inside.any():
+        return None
+    is_paper = np.array([o.class_id == BACKGROUND for o in spec.objects] + [False])  # index -1: no object
+    paper = is_paper[np.asarray(instances)[finite][inside]]
+    return float(paper.mean())
 
 
 @dataclasses.dataclass(frozen=True)

@@ -223,10 +223,12 @@ class SortingStation(Diagram):
         """Render labels (H, W) -> ZeroWaste class ids of this station's scene (255 = not scene geometry)."""
         return labels_to_classes(label_image, self.scene)
 
-    def render(self, root_context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rgb uint8, depth float32 metres, render labels int16) in ``root_context``'s current state."""
+    def render(self, root_context, sensor_depth: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb uint8, depth float32 metres, render labels int16) in ``root_context``'s current state; the
+        depth is the depth sensor's (its noise model when the cell has one), or with ``sensor_depth=False``
+        the colour camera's exact depth (ground truth)."""
         rgb, depth, label = render_images(self.camera, root_context)
-        if self.depth_model is not None:
+        if sensor_depth and self.depth_model is not None:
             depth = np.array(self.GetOutputPort("camera.depth_image").Eval(
                 self.GetMyContextFromRoot(root_context)).data[..., 0], dtype=np.float32)
         return rgb, depth, label

@@ -55,3 +55,14 @@ def toy_dataset(tmp_path):
 def _deterministic_torch():
     torch.manual_seed(0)
     yield
+
+
+def sparse_lab_cell():
+    """The packaged `lab` cell on `lab_sparse` scenes (its clutter without the paper layer over the bin
+    floor): the same cell with a third of the bodies, so a trial takes seconds. Tests of the cell's
+    mechanics use it; the layer has tests of its own (test_scene) and the README example runs on it."""
+    import dataclasses
+
+    from drake_systems.cell_config import SortingCellConfig
+
+    return dataclasses.replace(SortingCellConfig.preset("lab"), domain="lab_sparse")

@@ -9,13 +9,14 @@ import torch
 from drake_systems import SortingCellConfig, build_sorting_cell
 from drake_systems.cell import SortingCell, TrialRecord
 from wastegan.grasp import GraspParams, GraspResult
+from conftest import sparse_lab_cell
 
 EASY_SEED, EASY_CLASS = 2, 3  # a metal can lying free in the lab bin
 
 
 @pytest.fixture(scope="module")
 def oracle_cell():
-    return build_sorting_cell(SortingCellConfig.preset("lab"), segmenter="oracle", grasp_params=GraspParams())
+    return build_sorting_cell(sparse_lab_cell(), segmenter="oracle", grasp_params=GraspParams())
 
 
 def test_config_preset_round_trips_and_rejects_unknown_keys(tmp_path):
@@ -56,7 +57,7 @@ def test_diagram_builds_with_a_tiny_checkpoint(tmp_path):
     train_segmenter(load_preset("tiny", epochs=1), toy, tmp_path / "run", progress=False)
     checkpoint = tmp_path / "run" / "best.pt"
     assert checkpoint.is_file()
-    cell = build_sorting_cell(SortingCellConfig.preset("lab"), segmenter=checkpoint)
+    cell = build_sorting_cell(sparse_lab_cell(), segmenter=checkpoint)
     segmenter = cell.systems["segmenter"]
     assert not segmenter.is_oracle and not segmenter.HasInputPort("label_image")  # never the ground truth
     context = cell.diagram.CreateDefaultContext()
@@ -65,7 +66,7 @@ def test_diagram_builds_with_a_tiny_checkpoint(tmp_path):
     assert labels.shape == (cell.config.height, cell.config.width) and labels.dtype == np.uint8
     assert logits.shape == (5, cell.config.height, cell.config.width)
     with pytest.raises(FileNotFoundError, match="checkpoint not found"):
-        build_sorting_cell(SortingCellConfig.preset("lab"), segmenter=tmp_path / "missing.pt")
+        build_sorting_cell(sparse_lab_cell(), segmenter=tmp_path / "missing.pt")
 
 
 def test_trial_arguments_are_checked(oracle_cell):
@@ -170,7 +171,7 @@ def test_a_cell_yaml_cup_radius_is_the_cup_when_the_grasp_params_leave_it_out(tm
 def test_a_scene_still_moving_is_settled_longer_before_the_robot_looks():
     from pydrake.systems.analysis import Simulator
 
-    config = SortingCellConfig.preset("lab")
+    config = sparse_lab_cell()
     config.settle_max_time, config.settle_retry_time, config.settle_retries = 0.02, 0.4, 4
     cell = build_sorting_cell(config, segmenter="oracle", seed=EASY_SEED, contaminant_class=EASY_CLASS)
     simulator = Simulator(cell.diagram)

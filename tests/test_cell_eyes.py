@@ -9,6 +9,7 @@ from drake_systems.failures import Failure, stage_of
 from drake_systems.perception import OracleSegmenterSystem, Segmentation
 from drake_systems.scene import labels_to_instances
 from wastegan.grasp import GraspParams
+from conftest import sparse_lab_cell
 
 SEED, CLASS = 2, 3  # the oracle's easy scene: a metal can lying free in the lab bin, paper around it
 RIGID = 1
@@ -34,7 +35,7 @@ class PaintingSegmenter(OracleSegmenterSystem):
 
 
 def _trial(paint: str):
-    cell = build_sorting_cell(SortingCellConfig.preset("lab"), grasp_params=GraspParams(),
+    cell = build_sorting_cell(sparse_lab_cell(), grasp_params=GraspParams(),
                               systems={"segmenter": lambda st: PaintingSegmenter(st, paint)})
     return cell.run_trial(SEED, contaminant_class=CLASS)
 
@@ -69,7 +70,7 @@ def test_the_operating_point_travels_in_the_checkpoint_and_an_old_one_falls_back
 
     from drake_systems.cell import resolve_grasp_params
 
-    config = SortingCellConfig.preset("lab")
+    config = sparse_lab_cell()
     fitted = SimpleNamespace(predict=lambda rgb: None, operating_point={"region_threshold": 0.81}, path="new.pt")
     assert resolve_grasp_params(GraspParams(), fitted, config).region_threshold == pytest.approx(0.81)
     assert resolve_grasp_params(GraspParams(), fitted, config).cup_radius_m == config.suction.radius

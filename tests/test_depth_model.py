@@ -18,6 +18,7 @@ from drake_systems.depth_model import (
     register_depth,
 )
 from wastegan.camera import PinholeCamera
+from conftest import sparse_lab_cell
 
 COLOR = PinholeCamera.from_fov(320, 240, np.radians(42.0))
 
@@ -126,7 +127,7 @@ def test_material_dropout_from_specular_level_and_darkness():
 
 
 def test_camera_config_round_trip_and_errors(tmp_path):
-    config = SortingCellConfig.preset("lab")
+    config = sparse_lab_cell()
     assert config.camera.depth_model == "kinect_v2"  # default on for the cell
     assert SortingCellConfig().camera == config.camera  # the preset spells out the defaults
     changed = dataclasses.replace(config, camera=CellCameraConfig(
@@ -146,7 +147,7 @@ def test_camera_config_round_trip_and_errors(tmp_path):
 def test_station_depth_port_ideal_unchanged_and_kinect_seeded():
     from drake_systems.station import build_station
 
-    config = SortingCellConfig.preset("lab")
+    config = sparse_lab_cell()
     ideal_config = dataclasses.replace(config, camera=CellCameraConfig("ideal"))
     ideal = build_station(ideal_config, seed=2, contaminant_class=3)
     assert ideal.depth_model is None and ideal.depth_camera is None

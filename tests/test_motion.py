@@ -11,13 +11,14 @@ from drake_systems.failures import Failure
 from drake_systems.ik import ToolIk
 from drake_systems.planner import Phase, PickPlacePlanner, PlannerStatus
 from drake_systems.station import environment_boxes, place_target, robot_base_pose
+from conftest import sparse_lab_cell
 
 
 @pytest.fixture(scope="module")
 def lab():
     from drake_systems.scene import sample_scene
 
-    config = SortingCellConfig.preset("lab")
+    config = sparse_lab_cell()
     surface = sample_scene(config.domain, 0, contaminants=[1]).surface
     ik = ToolIk(robot_base_pose(config), environment_boxes(config, surface), config.suction, config.ik)
     return config, ik
@@ -117,7 +118,7 @@ def test_c015_is_planned_around_not_reported_as_a_seal_failure():
     on its branch, the cup reaches the object, and whatever fails is not blamed on a seal it never made."""
     from drake_systems import build_sorting_cell
 
-    cell = build_sorting_cell(SortingCellConfig.preset("lab"), "oracle")
+    cell = build_sorting_cell(sparse_lab_cell(), "oracle")
     record, artifacts = cell.run_trial(100015, contaminant_class=4, keep_images=True)
     assert record.recognized
     # no branch change: the commanded base pan stays within one IK step of home (it went 5 rad before)

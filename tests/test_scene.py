@@ -103,17 +103,17 @@ def test_depth_equals_camera_to_surface_distance_on_bare_surface(cache, domain):
 
 
 def test_sample_scene_protocol_and_determinism(cache):
-    trial = sample_scene("lab", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    trial = sample_scene("lab_sparse", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
     assert sorted(trial.object_classes()) == [0, 0, 0, 0, 3]
     metal = next(o for o in trial.objects if o.class_id == 3)
-    area = load_preset("lab").work_area
+    area = load_preset("lab_sparse").work_area
     inner = np.asarray(area.size) / 2 * area.inner_fraction
     assert np.all(np.abs(np.asarray(metal.position[:2]) - area.center) <= inner + 1e-9)
-    paper_only = sample_scene("lab", 5, contaminants=[], n_paper=3, width=W, height=H, cache=cache)
+    paper_only = sample_scene("lab_sparse", 5, contaminants=[], n_paper=3, width=W, height=H, cache=cache)
     assert paper_only.object_classes() == [0, 0, 0]
-    again = sample_scene("lab", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    again = sample_scene("lab_sparse", 5, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
     assert again.to_dict() == trial.to_dict()
-    other = sample_scene("lab", 6, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
+    other = sample_scene("lab_sparse", 6, contaminants=[3], n_paper=4, width=W, height=H, cache=cache)
     assert other.to_dict() != trial.to_dict()
     plant = sample_scene("plant", 1, width=W, height=H, cache=cache)
     preset = load_preset("plant")
@@ -121,7 +121,7 @@ def test_sample_scene_protocol_and_determinism(cache):
     assert preset.objects.n_paper[0] <= n_paper <= preset.objects.n_paper[1]
     assert n_paper > len(plant.objects) - n_paper  # paper dominates
     with pytest.raises(ValueError, match="contaminants must be class ids"):
-        sample_scene("lab", 0, contaminants=[0], cache=cache)
+        sample_scene("lab_sparse", 0, contaminants=[0], cache=cache)
     # round trip through JSON-able data
     from drake_systems.scene import SceneSpec
 
@@ -130,7 +130,7 @@ def test_sample_scene_protocol_and_determinism(cache):
 
 def test_scene_in_a_plant_with_other_bodies_and_settle(cache):
     """A robot-like body outside the scene keeps its own label (-> 255) and the scene settles."""
-    spec = sample_scene("lab", 2, contaminants=[2], n_paper=2, width=W, height=H, cache=cache)
+    spec = sample_scene("lab_sparse", 2, contaminants=[2], n_paper=2, width=W, height=H, cache=cache)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(plant_config(spec.settle), builder)
     add_vtk_renderer(scene_graph, spec.lights, shadows=False)
@@ -185,7 +185,7 @@ def test_physics_world_has_no_visual_geometry_and_the_same_handles(cache):
 
     from drake_systems.scene import build_physics
 
-    spec = sample_scene("lab", 3, contaminants=[1], n_paper=2, width=W, height=H, cache=cache)
+    spec = sample_scene("lab_sparse", 3, contaminants=[1], n_paper=2, width=W, height=H, cache=cache)
     physics = build_physics(spec, cache)
     inspector = physics.scene_graph.model_inspector()
     assert inspector.NumGeometriesWithRole(Role.kPerception) == 0
@@ -219,14 +219,42 @@ def test_contaminant_on_top_drops_after_all_the_paper(cache):
     it) whatever its height class, while the default keeps the belt's in-clutter drop order unchanged."""
     buried = 0
     for seed in range(12):
-        default = sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache)
-        assert sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
+        default = sample_scene("lab_sparse", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache)
+        assert sample_scene("lab_sparse", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
                             contaminants_on_top=False).to_dict() == default.to_dict()
         buried += default.objects[-1].class_id != 4
-        top = sample_scene("lab", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
+        top = sample_scene("lab_sparse", seed, contaminants=[4], n_paper=6, width=W, height=H, cache=cache,
                            contaminants_on_top=True)
         assert sorted(top.object_classes()) == sorted(default.object_classes())
         assert top.objects[-1].class_id == 4  # dropped last, onto the clutter
         assert [o.mesh_seed for o in top.objects if o.class_id == 0] == \
             [o.mesh_seed for o in default.objects if o.class_id == 0]  # the same papers
     assert buried > 0  # the default order does put a film under some paper
+
+
+def test_paper_layer_covers_the_bin_floor_under_the_same_clutter(cache):
+    """`lab` lays flat paper sheets over the bin floor before the clutter drops (the paper's protocol);
+    `lab_sparse` is the same world without them: the clutter draws the same items."""
+    from drake_systems.dataset import render_frame
+    from drake_systems.scene import HEIGHT_CLASSES
+
+    layered = sample_scene("lab", 3, contaminants=[1], width=W, height=H, cache=cache, contaminants_on_top=True)
+    sparse = sample_scene("lab_sparse", 3, contaminants=[1], width=W, height=H, cache=cache, contaminants_on_top=True)
+    n_layer = len(layered.objects) - len(sparse.objects)
+    assert 5 <= n_layer <= load_preset("lab").objects.paper_layer.max_sheets
+    sheets, clutter = layered.objects[:n_layer], layered.objects[n_layer:]
+    assert all(o.class_id == 0 and o.load(cache).extents[2] < HEIGHT_CLASSES[1] for o in sheets)
+    assert [(o.class_id, o.mesh_seed) for o in clutter] == [(o.class_id, o.mesh_seed) for o in sparse.objects]
+    assert sample_scene("lab", 3, contaminants=[1], width=W, height=H, cache=cache,
+                        contaminants_on_top=True).to_dict() == layered.to_dict()
+    share = render_frame(layered, cache)["paper_share"]
+    assert share >= 0.7 > render_frame(sparse, cache)["paper_share"]
+
+
+def test_paper_layer_settings_are_checked(tmp_path):
+    for text, expected in (("cover: 1.5", "objects.paper_layer.cover"), ("max_height: 0", "max_height"),
+                           ("max_sheets: 0", "max_sheets"), ("covers: 0.5", "covers")):
+        path = tmp_path / "layer.yaml"
+        path.write_text(f"name: x\nobjects:\n  paper_layer:\n    {text}\n")
+        with pytest.raises(ValueError, match=expected):
+            load_preset(path)

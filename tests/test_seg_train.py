@@ -111,10 +111,11 @@ def test_best_weights_are_a_copy_not_a_reference():
     assert torch.equal(keeper.state["0.weight"], model[0].weight)
 
 
-def test_resume_after_a_crash_gives_the_same_weights(toy, tmp_path, monkeypatch):
+@pytest.mark.parametrize("ema_decay", [None, 0.9])
+def test_resume_after_a_crash_gives_the_same_weights(toy, tmp_path, monkeypatch, ema_decay):
     import wastegan.seg.train as train_mod
 
-    cfg = load_preset("tiny", epochs=2)
+    cfg = load_preset("tiny", epochs=2, ema_decay=ema_decay)
     train_segmenter(cfg, toy, tmp_path / "straight", progress=False)
     real_validate, calls = train_mod.validate, []
 
@@ -134,6 +135,15 @@ def test_resume_after_a_crash_gives_the_same_weights(toy, tmp_path, monkeypatch)
     b = torch.load(tmp_path / "crashed" / "last.pt", weights_only=True)["model"]
     for k in a:
         assert torch.equal(a[k], b[k]), k
+    if ema_decay is not None:  # the average resumes too, and it is what was selected and shipped
+        a_ema = torch.load(tmp_path / "straight" / "last.pt", weights_only=True)["ema"]
+        b_ema = torch.load(tmp_path / "crashed" / "last.pt", weights_only=True)["ema"]
+        assert all(torch.equal(a_ema[k], b_ema[k]) for k in a_ema)
+        best = torch.load(tmp_path / "straight" / "last.pt", weights_only=True)["best"]["state"]
+        averaged = {k[len("module."):]: v for k, v in a_ema.items() if k.startswith("module.")}
+        assert best.keys() == averaged.keys() and any(not torch.equal(averaged[k], a[k]) for k in a)
+        with pytest.raises(ValueError, match="ema_decay"):
+            load_preset("tiny", ema_decay=1.0)
     lines = (tmp_path / "crashed" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(line)["epoch"] for line in lines] == [1, 2]  # epoch 2's first try left no line
 

@@ -20,6 +20,7 @@ from drake_systems import SortingCellConfig, SortingTrial, add_application, buil
 from drake_systems.cell import WIRING
 from drake_systems.planner import Phase, PlannerParams
 from wastegan.grasp import GraspParams
+from conftest import sparse_lab_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED, CLASS = 2, 3  # a metal can lying free in the lab bin (as in test_cell.py)
@@ -27,7 +28,7 @@ SEED, CLASS = 2, 3  # a metal can lying free in the lab bin (as in test_cell.py)
 
 @pytest.fixture(scope="module")
 def config():
-    return SortingCellConfig.preset("lab")
+    return sparse_lab_cell()
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
@@ -49,6 +50,9 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         hint = hints.get(name)
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # "X | None": the non-None member
+            members = [a for a in typing.get_args(hint) if a is not type(None)]
+            hint = members[0] if len(members) == 1 else hint
         if isinstance(hint, type) and dataclasses.is_dataclass(hint) and isinstance(value, dict):
             value = from_dict(hint, value, f"{source}.{name}")
         elif typing.get_origin(hint) is tuple and isinstance(value, list):

@@ -24,7 +24,7 @@ from pathlib import Path
 from wastegan.config import load_yaml
 
 PRESET_DIR = Path(__file__).resolve().parent
-DOMAINS = ("plant", "lab", "plant_v1", "lab_v1")
+DOMAINS = ("plant", "lab", "lab_sparse", "plant_v1", "lab_v1")
 OBJECT_SETS = ("basic", "sorting_line")
 
 Range = tuple[float, float]
@@ -75,6 +75,20 @@ class LightingPreset:
 
 
 @dataclasses.dataclass
+class PaperLayerPreset:
+    """Paper sheets laid over the bin floor before the clutter drops: the paper's robot protocol puts
+    paper waste as the background of the workspace and the contaminant in that clutter. Sheets are
+    dropped one at a time, each at the spot (of ``candidates`` random ones) where it covers the most bare
+    floor while resting at most ``max_height`` above it, until ``cover`` of the work area's floor is under
+    paper or ``max_sheets`` lie there. Only flat sheets make the layer (not crumpled balls)."""
+
+    cover: float = 0.8  # target share of the work area's floor under paper (height-map cells, 4 mm)
+    max_sheets: int = 30
+    candidates: int = 16
+    max_height: float = 0.03  # m: a sheet rests on the floor or on one layer of sheets, not on a pile
+
+
+@dataclasses.dataclass
 class ObjectsPreset:
     n_paper: tuple[int, int] = (12, 20)  # inclusive range of paper items (class 0)
     n_contaminants: tuple[int, int] = (2, 5)  # inclusive range of contaminant items
@@ -87,6 +101,8 @@ class ObjectsPreset:
     # Which generators draw the meshes (drake_systems.objects.OBJECT_SETS): "basic" (the first worlds'
     # sheets, cans, bottles, boards and films) or "sorting_line" (what a paper-sorting line carries).
     object_set: str = "basic"
+    # a paper layer under the clutter (PaperLayerPreset); None = the clutter alone on a bare floor
+    paper_layer: PaperLayerPreset | None = None
 
 
 @dataclasses.dataclass
@@ -137,6 +153,12 @@ class DomainPreset:
               "objects.contaminant_weights must be 4 non-negative numbers with a positive sum")
         check(self.objects.mesh_pool >= 1, "objects.mesh_pool must be >= 1")
         check(self.objects.candidates >= 1, "objects.candidates must be >= 1")
+        layer = self.objects.paper_layer
+        if layer is not None:
+            check(0 < layer.cover <= 1, f"objects.paper_layer.cover must be in (0, 1], got {layer.cover}")
+            check(layer.max_height > 0, f"objects.paper_layer.max_height must be > 0, got {layer.max_height}")
+            check(layer.max_sheets >= 1 and layer.candidates >= 1,
+                  "objects.paper_layer.max_sheets and objects.paper_layer.candidates must be >= 1")
         check(self.camera.height > 0 and 1.0 < self.camera.fov_y_deg < 150.0,
               "camera.height must be > 0 and camera.fov_y_deg in (1, 150)")
         check(0 < self.camera.near < self.camera.far, "camera.near must be > 0 and < camera.far")

@@ -3,7 +3,9 @@
 # Its objects are the plant's (the sorting_line set: the same paper and contaminant families), so
 # what changes from plant to lab is the scene: bin instead of belt, light, camera, clutter density,
 # and a static RGB-D camera's image effects (noise and compression, no belt motion blur).
-# The first robot-cell world is `lab_v1`.
+# The first robot-cell world is `lab_v1`. As in the paper's robot protocol, paper waste is the background
+# of the workspace: a layer of flat sheets covers about 80 % of the bin floor before the clutter (and a
+# trial's contaminant) drops onto it; `lab_sparse` is the same world without the layer.
 name: lab
 surface:
   kind: bin
@@ -44,9 +46,14 @@ objects:
   drop_gap: 0.001
   candidates: 8
   object_set: sorting_line
+  paper_layer:
+    cover: 0.8
+    max_sheets: 30
+    candidates: 16
+    max_height: 0.03
 settle:
   time_step: 0.002
-  max_time: 0.12
+  max_time: 0.6  # the layer and the clutter come to rest (about 0.6 s of simulated time)
   check_interval: 0.02
   v_tol: 0.05
   w_tol: 1.0

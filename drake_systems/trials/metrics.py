@@ -129,6 +129,7 @@ def segmenter_summary(rows: list[dict[str, Any]], incomplete: str = "exclude") -
         "failure_examples": examples,
         "paper_only_outcomes": dict(Counter(_paper_outcome(r) for r in paper)),
         **throughput(rows),
+        "paper_share": scene_paper_share(rows),
         # scenes that still moved after the preset's settle time: settled on longer / observed moving
         "n_settle_retried": sum(1 for r in rows if (r.get("settle_retries") or 0) > 0),
         "n_unsettled": sum(1 for r in rows if r.get("settled") is False),
@@ -153,6 +154,16 @@ def throughput(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return {"picks_per_minute": picks / minutes if minutes > 0 else None,
             "median_cycle_s": float(np.median(cycles)) if cycles else None,
             "n_cycles": len(cycles), "sim_minutes": minutes}
+
+
+def scene_paper_share(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """How much of the bin the scenes covered with paper when the robot looked: median, 10th percentile and
+    minimum over the rows of the share of bin-interior pixels on paper; None for rows without it."""
+    shares = [float(r["paper_share"]) for r in rows if r.get("paper_share") is not None]
+    if not shares:
+        return None
+    return {"median": float(np.median(shares)), "p10": float(np.percentile(shares, 10)), "min": min(shares),
+            "n": len(shares)}
 
 
 def failure_category(row: dict[str, Any]) -> str:

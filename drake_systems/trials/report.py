@@ -62,6 +62,11 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             f"| {'n/a' if cycle is None else f'{cycle:.1f}'} "
             f"| {s['n_runs']} ({s['n_ok']}/{s['n_error']}/{s['n_timeout']}) |"
         )
+    shares = {name: s["paper_share"] for name, s in segs.items() if s.get("paper_share")}
+    if shares:
+        lines += ["", "Scenes: share of the pixels inside the bin that are paper when the robot looks, median "
+                  "(10th percentile): " + ", ".join(f"{name} {100 * sh['median']:.0f} % ({100 * sh['p10']:.0f} %)"
+                                                    for name, sh in shares.items()) + "."]
     lines += ["", "## Per contaminant class (A_C / A_G)", ""]
     class_names = list(next(iter(segs.values()))["per_class"]) if segs else []
     lines += ["| Segmenter | " + " | ".join(class_names) + " |", "|---" * (len(class_names) + 1) + "|"]

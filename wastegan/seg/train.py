@@ -15,6 +15,9 @@ After training, a temperature T is fitted on the validation split (``calibrate``
 validation frames, and is stored in the checkpoint so that ``Segmenter.predict`` returns calibrated
 logits and a softmax threshold downstream means a probability.
 
+With ``ema_decay`` an exponential moving average of the weights follows training and is what is
+validated, selected and shipped.
+
 Validation (when the real root has a ``val`` split) runs after each epoch on whole short-side-resized
 frames; the best-mIoU weights are kept as a copy (never a reference to the live parameters). Without a
 val split the final weights are the result.
@@ -130,6 +133,10 @@ class TrainConfig:
     # the encoder's learning rate is lr x this (a pretrained encoder is usually fine-tuned more gently
     # than the randomly initialised decoder learns); the OneCycle schedule scales both alike
     encoder_lr_scale: float = 1.0
+    # an exponential moving average of the weights (and BatchNorm buffers) after every optimiser step,
+    # theta_ema <- d * theta_ema + (1 - d) * theta (torch.optim.swa_utils), validated, selected and shipped
+    # in place of the raw weights; None = the raw weights. 0.99 averages over roughly the last 100 steps.
+    ema_decay: float | None = None
 
     def validate(self) -> TrainConfig:
         self.arch, self.encoder = canonical_arch(self.arch), canonical_encoder(self.encoder)
@@ -162,6 +169,8 @@ class TrainConfig:
             self.decoder_channels = tuple(options["decoder_channels"])
         if not self.encoder_lr_scale > 0:
             raise ValueError(f"encoder_lr_scale must be > 0, got {self.encoder_lr_scale}")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in (0, 1) or null, got {self.ema_decay}")
         if self.encoder_weights == IMAGENET_WEIGHTS:
             weights_for_encoder(self.encoder)  # refuses an encoder without installed ImageNet weights
         if self.photometric not in PHOTOMETRIC_POLICIES:
@@ -491,6 +500,11 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                                                     total_steps=cfg.epochs * steps_per_epoch,
                                                     pct_start=cfg.pct_start)
     criterion = SegmentationLoss(torch.from_numpy(data.weights).to(device), cfg.region_loss, cfg.region_loss_weight)
+    # every rank keeps the same average (DDP keeps the parameters equal); `shipped` is what is validated,
+    # selected, calibrated and written: the average when there is one, else the trained weights
+    ema = (torch.optim.swa_utils.AveragedModel(model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(
+        cfg.ema_decay), use_buffers=True) if cfg.ema_decay is not None else None)
+    shipped = ema.module if ema is not None else model
     best = BestWeights()
     history: list[dict[str, Any]] = []
     start_epoch = 0
@@ -506,6 +520,8 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             model.load_state_dict(state["model"])
             optimizer.load_state_dict(state["optimizer"])
             scheduler.load_state_dict(state["scheduler"])
+            if ema is not None:
+                ema.load_state_dict(state["ema"])
         except Exception as err:  # noqa: BLE001 - any failure means the state cannot be resumed
             raise CheckpointError(f"{out / 'last.pt'}: cannot resume from it ({err})") from None
         best.load_state_dict(state["best"])
@@ -566,11 +582,13 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
+                if ema is not None:
+                    ema.update_parameters(model)
                 losses.append(loss.item() if value is None else value)
             scheduler.step()  # also on an all-ignore batch, so the schedule length stays exact
-        val = validate(model, val_set, stride, mean, std) if val_set is not None else None
+        val = validate(shipped, val_set, stride, mean, std) if val_set is not None else None
         val_miou = val["miou"] if val is not None else None
-        improved = best.offer(val_miou, model, epoch + 1) if main else False
+        improved = best.offer(val_miou, shipped, epoch + 1) if main else False
         entry = {"epoch": epoch + 1, "loss": sum(losses) / max(len(losses), 1), "val_miou": val_miou,
                  "val_iou": val["iou"] if val is not None else None,
                  "lr": scheduler.get_last_lr()[0], "seconds": time.perf_counter() - t0, "best": improved}
@@ -587,12 +605,12 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
                 "format": TRAIN_STATE_FORMAT, "epoch": epoch + 1, "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "best": best.state_dict(),
                 "history": history, "torch_rng": torch.get_rng_state(), "loader_rng": loader_gen.get_state(),
-                **extra,
+                **({"ema": ema.state_dict()} if ema is not None else {}), **extra,
             })
             write_json(out / "history.json", history)
             monitor.record(entry)
             if improved:
-                monitor.samples(model, stride, epoch + 1)
+                monitor.samples(shipped, stride, epoch + 1)
         epochs.set_postfix(loss=f"{entry['loss']:.3f}", val_miou="-" if val_miou is None else f"{val_miou:.3f}")
 
     if not main:  # rank 0 calibrates and writes the summary; the others return it
@@ -610,9 +628,9 @@ def train_segmenter(cfg: TrainConfig, real: str | os.PathLike, out: str | os.Pat
             calibration = existing  # a resumed, finished run: already calibrated
             operating_point = stored["operating_point"]
         else:
-            model.load_state_dict(best.state)
-            calibration = {**fit_temperature(model, val_set, stride, mean=mean, std=std), "epoch": best.epoch}
-            operating_point = fit_operating_point(model, val_set, stride, calibration["temperature"], mean=mean,
+            shipped.load_state_dict(best.state)
+            calibration = {**fit_temperature(shipped, val_set, stride, mean=mean, std=std), "epoch": best.epoch}
+            operating_point = fit_operating_point(shipped, val_set, stride, calibration["temperature"], mean=mean,
                                                   std=std)
             write_best(calibration, operating_point)
             if progress:
