@@ -16,7 +16,13 @@ contact query included; the suction system's first pose lookup of a step would t
 timer computes it just before the timed call (an idempotent cache evaluation that changes nothing in
 the simulation) and the C++ work is not counted as Python time.
 
-    .venv/bin/python benchmarks/bench_cell.py [--seeds 0 2 3] [--out bench_cell.json]
+With ``--segmenter CKPT`` the benchmark also times the perception stage of that segmenter on every
+seed's settled frame (segmenter + workspace gate + regions + grasp, ``bench_perception.measure_scene``,
+median over seeds beside the 60 ms target) and reports the picks per minute of simulated time of
+the oracle trials it ran (``drake_systems.trials.metrics.throughput``).
+
+    .venv/bin/python benchmarks/bench_cell.py [--seeds 0 2 3] [--segmenter models/segmenters/no_aug.pt]
+        [--threads 2] [--out bench_cell.json]
 
 Numbers depend on machine load (other processes share the cores); compare within one run.
 """
@@ -119,19 +125,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 2, 3])
     parser.add_argument("--class", dest="cls", type=int, default=3, help="contaminant class of every trial")
+    parser.add_argument("--segmenter", type=Path, default=None,
+                        help="also time this checkpoint's perception stage on every seed's frame")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads of the perception stage")
     parser.add_argument("--out", type=Path, default=Path("bench_cell.json"))
     args = parser.parse_args()
 
+    import torch
+    from bench_perception import TARGET_MS, measure_scene
+
     from drake_systems import SortingCellConfig, build_sorting_cell
+    from drake_systems.trials.metrics import throughput
     from wastegan.atomic import write_json
+
+    torch.set_num_threads(args.threads)
 
     config = SortingCellConfig.preset("lab")
     config.check_interval = 0.02  # finer trace of the desired path for the replay
     cell = build_sorting_cell(config, segmenter="oracle")
-    rows = []
+    rows, records = [], []
     for seed in args.seeds:
         with PythonSystemTimer() as timer:
             record, artifacts = cell.run_trial(seed, contaminant_class=args.cls, keep_images=True)
+        records.append({**record.to_dict(), "status": "ok"})
         t = record.timings
         # the observation's perception + planning run inside the planner's update: their own stages
         python_s = max(timer.execute_seconds - t["perceive"] - t["plan"], 0.0)
@@ -147,7 +163,11 @@ def main() -> None:
               f"slowdown={slowdown:.2f}x", flush=True)
     median = {k: statistics.median(r[k] for r in rows) for k in (*STAGES, "rtf_full", "rtf_cpp_only",
                                                                    "replay_ratio", "python_s", "python_slowdown")}
-    summary = {"rows": rows, "median": median, "seeds": args.seeds, "class": args.cls,
+    flow = throughput(records)
+    perception = [measure_scene(config, args.segmenter, seed, runs=10) for seed in args.seeds] if args.segmenter else []
+    summary = {"rows": rows, "median": median, "seeds": args.seeds, "class": args.cls, "throughput": flow,
+               "perception": perception,
+               "perception_median_ms": statistics.median(r["stage_ms"] for r in perception) if perception else None,
                "note": "wall-clock numbers depend on machine load; the ratio compares diagrams within this run"}
     write_json(args.out, summary)
     print("\n| stage | median wall s |\n|---|---|")
@@ -159,6 +179,15 @@ def main() -> None:
     print(f"Python LeafSystems slow the trial's simulation by {median['python_slowdown']:.2f}x (median; time inside "
           f"their callbacks {median['python_s']:.2f} s of {median['execute']:.2f} s execute), {verdict} the "
           f"{TARGET_SLOWDOWN}x target")
+    ppm = flow["picks_per_minute"]
+    print(f"oracle trials: {'n/a' if ppm is None else f'{ppm:.1f}'} picks per minute of simulated time "
+          f"({flow['n_cycles']} picks, median cycle {flow['median_cycle_s'] or float('nan'):.2f} s)")
+    for r in perception:
+        print(f"perception seed {r['seed']}: stage {r['stage_ms']:.1f} ms (segmenter {r['predict_ms']:.1f}, "
+              f"gate + regions + grasp {r['select_ms']:.1f}, gate alone {r['gate_ms']:.1f}); picked={r['picked']}")
+    if perception:
+        print(f"perception stage per frame, median over seeds: {summary['perception_median_ms']:.1f} ms on "
+              f"{args.threads} threads (target <= {TARGET_MS:.0f} ms)")
     print(f"numbers depend on machine load; wrote {args.out}")
 
 

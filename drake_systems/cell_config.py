@@ -131,7 +131,7 @@ class SortingCellConfig:
             return load_yaml(cls, path, overrides)
         except ValueError as err:
             moved = [f"{section}.{key} is now {where}" for (section, key), where in MOVED_KEYS.items()
-                     if f"{path}.{section}: unknown key(s)" in str(err) and key in str(err).split(";")[0]]
+                     if f": {section}.{key}: unknown key" in str(err)]
             if moved:
                 raise ValueError(f"{err} ({'; '.join(moved)})") from None
             raise

@@ -50,7 +50,7 @@ def test_a_bad_cell_config_is_refused_before_the_batch_starts(tmp_path):
             "--paper-only-runs", "0", "--cell-config", str(bad), "--no-thumbnails"]
     result = cli.invoke(app, args)
     assert result.exit_code == 2, result.output
-    assert "error:" in result.output and "unknown key(s) vacuum" in result.output
+    assert "error:" in result.output and "suction.vacuum: unknown key" in result.output
     assert not (tmp_path / "out").exists()
 
 
@@ -64,7 +64,7 @@ def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path, mon
             "--paper-only-runs", "0", "--cell-config", str(bad), "--no-thumbnails"]
     result = cli.invoke(app, args)
     assert result.exit_code == 1, result.output
-    assert "no trial of the batch" in result.output and "unknown key(s) vacuum" in result.output
+    assert "no trial of the batch" in result.output and "suction.vacuum: unknown key" in result.output
     assert "retries the errored and timed-out trials" in result.output
 
 

@@ -1,18 +1,23 @@
 """Configs as data: typed dataclasses that load from and save to YAML.
 
-Unknown keys are an error naming the key and the file, so a typo in a preset never passes silently.
+Every value is checked against its field's type by pydantic (strict: ``"false"`` is not a bool, ``"8"``
+not a number, NaN not a number), and unknown keys are an error; either way one line names the file and
+the key path, so a typo in a preset never passes silently and never ends in a traceback. pydantic
+validates the project's plain dataclasses as they are (no model classes to mirror them).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import os
-import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
+from pydantic import ConfigDict, TypeAdapter, ValidationError
 
 from wastegan.atomic import write_text
 
@@ -35,30 +40,87 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     return convert(cfg)
 
 
+class ConfigError(ValueError):
+    """A config file or mapping that does not fit its dataclass: one line naming the source and key path."""
+
+
+# Strict types (a string is never a bool or a number, a float never an int), finite numbers only, and no
+# keys the dataclass does not declare. Values arrive as JSON, whose strict mode still reads a list as a
+# tuple and an integer as a float. Range checks belong to each config's own ``validate``.
+STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+
+
+def _nested_dataclasses(cls: type, seen: set[type]) -> None:
+    """``cls`` and every dataclass reachable through its fields' type hints (into ``seen``)."""
+    if cls in seen:
+        return
+    seen.add(cls)
+    stack = list(typing.get_type_hints(cls).values())
+    while stack:
+        hint = stack.pop()
+        if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            _nested_dataclasses(hint, seen)
+        stack.extend(typing.get_args(hint))
+
+
+@functools.cache
+def _adapter(cls: type) -> TypeAdapter:
+    found: set[type] = set()
+    _nested_dataclasses(cls, found)
+    for dataclass in found:  # pydantic reads a stdlib dataclass's validation settings from this attribute
+        if "__pydantic_config__" not in vars(dataclass):
+            dataclass.__pydantic_config__ = STRICT
+    return TypeAdapter(cls)
+
+
+def _json_value(value: Any) -> Any:
+    """What ``json.dumps`` cannot write itself: paths as text, NumPy scalars and arrays as numbers and lists."""
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"not a config value: {value!r}")
+
+
+def _first_problem(err: ValidationError, cls: type) -> str:
+    """The first error of ``err`` as ``key.path: what was expected, got VALUE``."""
+    problem = err.errors()[0]
+    where = ".".join(str(part) for part in problem["loc"])
+    if problem["type"] == "unexpected_keyword_argument":
+        owner = cls
+        for part in problem["loc"][:-1]:  # the dataclass that holds the unknown key, for its field names
+            hint = typing.get_type_hints(owner).get(str(part)) if dataclasses.is_dataclass(owner) else None
+            members = [h for h in (typing.get_args(hint) or (hint,)) if dataclasses.is_dataclass(h)]
+            owner = members[0] if members else owner
+        fields = ", ".join(f.name for f in dataclasses.fields(owner))
+        return f"{where}: unknown key for {owner.__name__}; expected some of {fields}"
+    return f"{where or cls.__name__}: {problem['msg'][0].lower()}{problem['msg'][1:]}, got {problem.get('input')!r}"
+
+
 def from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
-    """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively."""
+    """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively, every value is
+    checked against its field's type (``STRICT``), and a mismatch is one ``ConfigError`` line naming
+    ``source`` and the key path."""
     if not isinstance(data, dict):
-        raise ValueError(f"{source}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ValueError(
-            f"{source}: unknown key(s) {', '.join(unknown)} for {cls.__name__}; "
-            f"expected some of {', '.join(fields)}"
-        )
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        hint = hints.get(name)
-        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # "X | None": the non-None member
-            members = [a for a in typing.get_args(hint) if a is not type(None)]
-            hint = members[0] if len(members) == 1 else hint
-        if isinstance(hint, type) and dataclasses.is_dataclass(hint) and isinstance(value, dict):
-            value = from_dict(hint, value, f"{source}.{name}")
-        elif typing.get_origin(hint) is tuple and isinstance(value, list):
-            value = tuple(value)
-        kwargs[name] = value
-    return cls(**kwargs)
+        raise ConfigError(f"{source}: expected a mapping for {cls.__name__}, got {type(data).__name__}")
+    try:
+        text = json.dumps(data, default=_json_value)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{source}: {err}") from None
+    try:
+        return _adapter(cls).validate_json(text)
+    except ValidationError as err:
+        raise ConfigError(f"{source}: {_first_problem(err, cls)}") from None
+
+
+def named_in(source: str | os.PathLike, check: typing.Callable[[], T]) -> T:
+    """Run ``check`` (a config's range checks); a ValueError it raises becomes one ConfigError line that names
+    ``source`` (the file the values came from)."""
+    try:
+        return check()
+    except ValueError as err:
+        message = " ".join(str(err).split())
+        raise ConfigError(message if str(source) in message else f"{source}: {message}") from None
 
 
 def load_yaml(cls: type[T], path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> T:

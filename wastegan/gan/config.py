@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from wastegan.classes import NUM_CLASSES
-from wastegan.config import from_dict, load_yaml, to_dict
+from wastegan.config import from_dict, load_yaml, named_in, to_dict
 
 PRESET_DIR = Path(__file__).parent / "presets"
 CHECKPOINT_FORMAT = "wastegan.gan.checkpoint/1"  # the training checkpoint (train.py writes, generate.py reads)
@@ -144,7 +144,7 @@ def load_preset(preset: str, overrides: dict[str, dict[str, Any]] | None = None)
     for section, values in (overrides or {}).items():
         current = getattr(cfg, section)
         setattr(cfg, section, from_dict(type(current), {**to_dict(current), **values}, f"{path} override {section}"))
-    return cfg.validate()
+    return named_in(path, cfg.validate)
 
 
 def config_from_dict(data: dict[str, Any], source: str = "checkpoint") -> GanConfig:

@@ -62,7 +62,7 @@ from tqdm.auto import tqdm
 from wastegan import __version__
 from wastegan.atomic import torch_save, write_json
 from wastegan.classes import CLASS_NAMES, IGNORE_INDEX, NUM_CLASSES
-from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
+from wastegan.config import from_dict, load_yaml, named_in, save_yaml, to_dict
 from wastegan.data.loader import FOCUS_BALANCES
 from wastegan.device import AMP_DTYPE, check_amp, resolve_device, rng_states, set_rng_states
 from wastegan.distributed import DistContext, ShardedBatchSampler, current, rank_seed
@@ -252,10 +252,15 @@ def load_preset(preset: str | os.PathLike = "default", **overrides: Any) -> Trai
     # options that belong to the network given with it (the weights are checked against the new encoder)
     head = {k: given.pop(k) for k in ("atrous_rates", "decoder_channels", "encoder_weights") if model and k in given}
     cfg = load_yaml(TrainConfig, path, given)
-    if model:
-        cfg = dataclasses.replace(cfg.validate().for_model(model.get("arch", cfg.arch),
-                                                           model.get("encoder", cfg.encoder)), **head)
-    return cfg.validate()
+
+    def checked() -> TrainConfig:
+        recipe = cfg
+        if model:
+            recipe = dataclasses.replace(cfg.validate().for_model(model.get("arch", cfg.arch),
+                                                                  model.get("encoder", cfg.encoder)), **head)
+        return recipe.validate()
+
+    return named_in(path, checked)
 
 
 @dataclasses.dataclass(frozen=True)
