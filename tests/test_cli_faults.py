@@ -222,6 +222,34 @@ def test_a_full_disk_is_an_error_line_and_leaves_no_partial_file(files, tmp_path
     assert list(tmp_path.iterdir()) == []  # neither targets nor temporary files
 
 
+def _file_size_limit(limit: int):
+    def apply():
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return apply
+
+
+@pytest.mark.parametrize("command", ["seg_train", "data_stats_plot", "grasp_predict"])
+def test_the_file_size_limit_is_an_error_line_and_leaves_no_partial_file(files, tmp_path, command):
+    """Under ``ulimit -f`` every write past the limit fails with EFBIG (Python ignores SIGXFSZ): a
+    checkpoint through torch, a figure through matplotlib, an overlay PNG through OpenCV."""
+    out = tmp_path / "out"
+    args = {"seg_train": ["seg", "train", "--real", files["data"], "--preset", "tiny", "--epochs", "1", "--out", out],
+            "data_stats_plot": ["data", "stats", files["data"], "--plot", out / "stats.png"],
+            "grasp_predict": ["grasp", "predict", "--checkpoint", "oracle", "--image",
+                              files["data"] / "test/data/test_0000.png", "--labels",
+                              files["data"] / "test/sem_seg/test_0000.png", "--out", out / "overlay.png"]}[command]
+    limit = {"seg_train": 4096, "data_stats_plot": 2048, "grasp_predict": 256}[command]
+    result = subprocess.run([sys.executable, "-m", "wastegan_cli", *map(str, args)], capture_output=True, text=True,
+                            preexec_fn=_file_size_limit(limit), timeout=600)
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
+    assert result.returncode == 2 and len(errors) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert "File too large" in errors[0] and "ulimit -f" in errors[0]
+    assert not [p for p in out.rglob("*") if p.is_file() and atomic.is_temp_name(p.name)]
+
+
 def test_disk_full_is_recognised_through_wrappers():
     import sqlite3
 
@@ -289,3 +317,26 @@ def test_data_check_accepts_a_valid_or_absent_meta_json(files, tmp_path):
     with_meta = make_toy_dataset(tmp_path / "m", splits=(("train", 1),))
     (with_meta / "meta.json").write_text(json.dumps({"domain": "plant"}))
     assert run(["data", "check", with_meta]).exit_code == 0
+
+
+@pytest.mark.parametrize("command", ["seg_train", "gan_train"])
+def test_ctrl_c_is_one_line_exit_130_and_the_run_resumes(files, tmp_path, command):
+    """SIGINT once the first state is on disk: exit 130, one line saying what is kept and how to go on, no
+    traceback, and the state is still there (resuming from it is tested with each trainer)."""
+    import signal
+
+    out = tmp_path / "run"
+    args = {"seg_train": ["seg", "train", "--real", files["data"], "--preset", "tiny", "--epochs", "500", "--out", out],
+            "gan_train": ["gan", "train", "--data", files["data"], "--preset", "tiny", "--steps", "100000",
+                          "--out", out]}[command]
+    state = out / ("last.pt" if command == "seg_train" else "checkpoint.pt")
+    process = subprocess.Popen([sys.executable, "-m", "wastegan_cli", *map(str, args)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while not state.is_file() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr and stderr.count("interrupted: finished outputs are kept") == 1, stderr
+    assert state.is_file()

@@ -4,8 +4,8 @@ A reader never sees a half-written file, and a crash mid-write leaves the previo
 Temporary files are named ``.NAME.XXXXXXXX.tmp`` (hidden, and without the target's suffix unless a
 writer needs it to pick the format, like matplotlib), so they never look like data; a kill -9 can
 leave one behind, which ``remove_stale_temps`` deletes (writers call it on the folders they own).
-A write that fails (a full disk: ``OSError`` ENOSPC) removes its temporary file and re-raises with
-the target's name in the error.
+A write that fails (a full disk: ``OSError`` ENOSPC; the file-size limit: EFBIG) removes its temporary
+file and re-raises with the target's name in the error.
 """
 
 from __future__ import annotations
@@ -133,14 +133,15 @@ def write_png(target: str | os.PathLike, image: np.ndarray) -> None:
 
 def torch_save(target: str | os.PathLike, obj: Any) -> None:
     """``torch.save`` atomically (checkpoints are never half-written)."""
+    import io
+
     import torch
 
-    with atomic_path(target, suffix="") as tmp:
-        # Through a Python file, so that a full disk is an OSError (ENOSPC), not torch's RuntimeError.
-        with open(tmp, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
+    # Serialised in memory first, then written as bytes: torch's zip writer reports a failed write (a full
+    # disk, the file-size limit) as an unspecific RuntimeError, a plain write as the OSError it is.
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    write_bytes(target, buffer.getbuffer())
 
 
 def save_figure(fig: Any, target: str | os.PathLike, dpi: int = 120) -> Path:

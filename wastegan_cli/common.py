@@ -20,7 +20,7 @@ USER_ERRORS = (DatasetError, FileNotFoundError, ValueError)
 # folder is needed (or the reverse), no permission. Reported as ``error: ...`` with exit code 2 too.
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 FILESYSTEM_ERRNOS = (*NO_SPACE, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES, errno.EPERM,
-                     errno.EROFS, errno.ENAMETOOLONG)
+                     errno.EROFS, errno.ENAMETOOLONG, errno.EFBIG)
 # How libraries that wrap the C error report a full disk (SQLite via SQLAlchemy, PyTorch's zip writer).
 NO_SPACE_TEXT = ("No space left on device", "database or disk is full")
 
@@ -55,6 +55,9 @@ def filesystem_message(err: OSError) -> str:
     """``PATH: reason`` for an OSError (both file names for a rename)."""
     names = [str(n) for n in (err.filename, err.filename2) if n is not None]
     reason = err.strerror or str(err)
+    if err.errno == errno.EFBIG:
+        reason += (" (the process's file-size limit, ulimit -f; the interrupted write left no partial file, "
+                   "finished outputs are kept)")
     return f"{' -> '.join(names)}: {reason}" if names else reason
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import typer
 
 from wastegan import __version__
@@ -31,9 +33,20 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
         raise typer.Exit()
 
 
-def main() -> None:
-    app()
+INTERRUPTED = 130  # the shell's code for a command ended by SIGINT (128 + 2)
 
+
+def main() -> None:
+    """Run the CLI; Ctrl-C ends any command with one line and exit code 130. Every long job writes its
+    state atomically as it goes (checkpoints, rows, frames), so what finished is kept and the same
+    command (with ``--resume`` where it has one) continues from there."""
+    try:
+        app()
+    except SystemExit as done:  # typer ends a KeyboardInterrupt with Exit(130) and no word
+        if done.code == INTERRUPTED:
+            print("interrupted: finished outputs are kept; run the same command again (with --resume where it "
+                  "has one) to continue", file=sys.stderr)
+        raise
 
 if __name__ == "__main__":
     main()

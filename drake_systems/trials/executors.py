@@ -131,7 +131,13 @@ def _exit_with_parent(death_signal: bool = True, period_s: float = PARENT_CHECK_
 
 
 def _worker_main(conn: multiprocessing.connection.Connection, cache_size: int, death_signal: bool = False) -> None:
-    """Worker loop: receive a pickled task, reply (row, cached keys); None or a closed pipe ends it."""
+    """Worker loop: receive a pickled task, reply (row, cached keys); None or a closed pipe ends it.
+
+    Ctrl-C reaches every process of the terminal's group; a worker ignores it and the batch process,
+    which keeps the finished rows, ends the workers (no worker prints a traceback of its own)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _exit_with_parent(death_signal)
     os.environ.update(WORKER_ENV)
     cache = CellCache(cache_size)
