@@ -166,7 +166,7 @@ class Observation:
     gt_instances: np.ndarray  # (H, W) int32 scene object index per pixel, -1 = none
     initial_positions: list[np.ndarray]  # p_W of every scene object (spec order)
     settled: Any = None  # the SettleResult that led here (None: not settled by ``settle``)
-    paper_share: float | None = None  # of the pixels that see inside the bin, the share on paper (scene.bin_paper_share)
+    paper_share: float | None = None  # share of the pixels inside the bin that see paper (scene.bin_paper_share)
 
 
 @dataclasses.dataclass

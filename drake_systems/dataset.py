@@ -43,8 +43,8 @@ from drake_systems.render_session import FrameRenderer
 from drake_systems.scene import (
     SURFACE_VERSION,
     SceneSpec,
-    build_physics,
     bin_paper_share,
+    build_physics,
     labels_to_classes,
     labels_to_instances,
     nominal_camera,

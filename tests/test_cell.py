@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import sparse_lab_cell
 
 from drake_systems import SortingCellConfig, build_sorting_cell
 from drake_systems.cell import SortingCell, TrialRecord
 from wastegan.grasp import GraspParams, GraspResult
-from conftest import sparse_lab_cell
 
 EASY_SEED, EASY_CLASS = 2, 3  # a metal can lying free in the lab bin
 

@@ -3,13 +3,13 @@ workspace gate), and a grasp on paper is blamed on perception ("grasp off target
 
 import numpy as np
 import pytest
+from conftest import sparse_lab_cell
 
-from drake_systems import SortingCellConfig, build_sorting_cell
+from drake_systems import build_sorting_cell
 from drake_systems.failures import Failure, stage_of
 from drake_systems.perception import OracleSegmenterSystem, Segmentation
 from drake_systems.scene import labels_to_instances
 from wastegan.grasp import GraspParams
-from conftest import sparse_lab_cell
 
 SEED, CLASS = 2, 3  # the oracle's easy scene: a metal can lying free in the lab bin, paper around it
 RIGID = 1

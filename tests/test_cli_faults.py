@@ -178,6 +178,20 @@ def test_a_second_writer_of_a_batch_or_study_folder_is_refused(command, locked):
     assert sorted(p.name for p in folder.iterdir()) == [".lock"]
 
 
+@pytest.mark.parametrize("command", [
+    ["seg", "train", "--real", "DATA", "--preset", "tiny", "--epochs", "1"],
+    ["gan", "train", "--data", "DATA", "--preset", "tiny", "--steps", "1"],
+    ["gan", "train", "--data", "DATA", "--steps", "2", "--resume"],
+    ["gan", "generate", "--checkpoint", "GAN", "--n", "1"],
+])
+def test_a_second_writer_of_a_training_run_is_refused(command, locked, files):
+    folder, pid = locked
+    stand_in = {"DATA": str(files["data"]), "GAN": str(files["gan"])}
+    result = run([*(stand_in.get(a, a) for a in command), "--out", folder])
+    assert_user_error(result, "--out", str(folder), "in use by another process", f"pid {pid}")
+    assert sorted(p.name for p in folder.iterdir()) == [".lock"]
+
+
 def test_the_lock_goes_with_its_holder_and_an_unused_new_folder_is_removed(tmp_path):
     folder = tmp_path / "new"
     with folder_lock(folder):

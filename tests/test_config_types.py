@@ -28,7 +28,8 @@ def _grasp_file(tmp_path: Path) -> Path:
 
 # (file, loader); the grasp parameters ship as code defaults, written out once
 SHIPPED = (
-    [(p, load_domain) for p in sorted((ROOT / "drake_systems/presets").glob("*.yaml")) if not p.name.startswith("cell_")]
+    [(p, load_domain) for p in sorted((ROOT / "drake_systems/presets").glob("*.yaml"))
+     if not p.name.startswith("cell_")]
     + [(p, SortingCellConfig.from_yaml) for p in sorted((ROOT / "drake_systems/presets").glob("cell_*.yaml"))]
     + [(p, load_gan) for p in sorted((ROOT / "wastegan/gan/presets").glob("*.yaml"))]
     + [(p, load_gan) for p in sorted((ROOT / "benchmarks/study").glob("*.yaml"))]
@@ -123,5 +124,6 @@ def test_a_type_error_names_the_file_the_key_path_and_the_value(tmp_path):
 def test_a_key_that_moved_says_where_it_went(tmp_path):
     cell = tmp_path / "cell.yaml"
     cell.write_text("planner:\n  approach_offset: 0.05\n")
-    with pytest.raises(ValueError, match=r"planner\.approach_offset: unknown key .*is now GraspParams\.approach_offset_m"):
+    moved = r"planner\.approach_offset: unknown key .*is now GraspParams\.approach_offset_m"
+    with pytest.raises(ValueError, match=moved):
         SortingCellConfig.from_yaml(cell)

@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import sparse_lab_cell
 
 from drake_systems.cell_config import CellCameraConfig, SortingCellConfig
 from drake_systems.depth_model import (
@@ -18,7 +19,6 @@ from drake_systems.depth_model import (
     register_depth,
 )
 from wastegan.camera import PinholeCamera
-from conftest import sparse_lab_cell
 
 COLOR = PinholeCamera.from_fov(320, 240, np.radians(42.0))
 

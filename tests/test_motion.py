@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import sparse_lab_cell
 
-from drake_systems import SortingCellConfig
 from drake_systems.failures import Failure
 from drake_systems.ik import ToolIk
 from drake_systems.planner import Phase, PickPlacePlanner, PlannerStatus
 from drake_systems.station import environment_boxes, place_target, robot_base_pose
-from conftest import sparse_lab_cell
 
 
 @pytest.fixture(scope="module")

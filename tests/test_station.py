@@ -12,15 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import sparse_lab_cell
 from pydrake.systems.framework import DiagramBuilder
 
 import drake_systems.cell as cell_module
 import drake_systems.station as station_module
-from drake_systems import SortingCellConfig, SortingTrial, add_application, build_station, sample_trial_scene
+from drake_systems import SortingTrial, add_application, build_station, sample_trial_scene
 from drake_systems.cell import WIRING
 from drake_systems.planner import Phase, PlannerParams
 from wastegan.grasp import GraspParams
-from conftest import sparse_lab_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED, CLASS = 2, 3  # a metal can lying free in the lab bin (as in test_cell.py)

@@ -260,7 +260,8 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
     (real_seed_0 / "test.json").write_text(json.dumps(real_test))
     (work / "data_drift.jsonl").write_text(json.dumps(
         {"recorded": "2026-01-02T00:00:00+00:00", "host": "h", "cpu": "CPU X", "splits": {
-            "data/plant/test": {"expected": {"files": 2, "sha256": "a"}, "rendered": {"files": 2, "sha256": "b"}}}}) + "\n")
+            "data/plant/test": {"expected": {"files": 2, "sha256": "a"},
+                                "rendered": {"files": 2, "sha256": "b"}}}}) + "\n")
     (work / "drift_check").mkdir()
     (work / "drift_check" / "metrics.json").write_text(json.dumps({
         "checkpoint": str(real_seed_0 / "best.pt"), "miou": real_test["metrics"]["test"]["miou"] + 0.0005,
@@ -268,7 +269,8 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
 
     result = collect.report(work, docs)
     drift = result["data"]["drift"]
-    assert drift["records"] == [{"recorded": "2026-01-02T00:00:00+00:00", "cpu": "CPU X", "splits": ["data/plant/test"]}]
+    assert drift["records"] == [{"recorded": "2026-01-02T00:00:00+00:00", "cpu": "CPU X",
+                                 "splits": ["data/plant/test"]}]
     assert drift["check"]["delta_points"] == pytest.approx(0.05)
     assert drift["check"]["iou_delta_points"] == pytest.approx({"background": 0.1, "metal": 0.0})
     assert "on CPU X (data/plant/test)" in (docs / "RESULTS.md").read_text()

@@ -123,6 +123,15 @@ def is_main_process() -> bool:
     return os.environ.get("RANK", "0") in ("", "0")
 
 
+def writer_lock(out: Path, option: str = "--out"):
+    """The run folder's lock (``wastegan.locking.folder_lock``) for the whole job, in the process that writes
+    there: a second writer is refused at once with the holder's pid. Under torchrun only rank 0 writes, so
+    only rank 0 locks."""
+    from wastegan.locking import folder_lock
+
+    return folder_lock(out, option=option) if is_main_process() else contextlib.nullcontext(out)
+
+
 def select_device(spec: str, amp: bool = False):
     """Resolve --device (and check --amp) once per command; says on stderr which device was chosen."""
     from wastegan.device import check_amp, device_note, resolve_device

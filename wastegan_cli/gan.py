@@ -15,6 +15,7 @@ from wastegan_cli.common import (
     read_json_file,
     select_device,
     user_errors,
+    writer_lock,
     wrote,
 )
 
@@ -64,7 +65,7 @@ def train(
     if kid_features is not None and not kid_features.is_file():
         raise FileNotFoundError(f"--kid-features: segmenter checkpoint not found: {kid_features}")
     dev = select_device(device, amp)
-    with distributed(dev) as ctx:
+    with writer_lock(out), distributed(dev) as ctx:
         _train(data, preset, steps, out, resume, resolution, scale, kid_features, seed, unlabeled, batch_size, dev,
                amp, ctx)
 
@@ -172,12 +173,10 @@ def generate(
     from wastegan.data.layout import IMAGE_DIR, MASK_DIR, split_dir
     from wastegan.gan.generate import generate_dataset
     from wastegan.gan.perf import reuse_freed_memory
-    from wastegan.locking import folder_lock
-
     check_out_dir(out)
     reuse_freed_memory()
     dev = select_device(device)
-    with folder_lock(out):  # one writer; then a killed run's temporary files can go
+    with writer_lock(out):  # one writer; then a killed run's temporary files can go
         for folder in (out, split_dir(out, split) / IMAGE_DIR, split_dir(out, split) / MASK_DIR):
             remove_stale_temps(folder)
         result = generate_dataset(checkpoint, n, out, batch=batch, seed=seed, min_confidence=min_confidence,

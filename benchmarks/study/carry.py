@@ -3,7 +3,7 @@ unpack it into a fresh WORK, and check that the re-rendered data are the ones th
 
     python benchmarks/study/carry.py save    --work WORK --pack PACK [--weights GLOB ...] [--half-weights GLOB ...]
     python benchmarks/study/carry.py restore --pack PACK --work WORK
-    python benchmarks/study/carry.py verify  --work WORK [--not-rendered SPLIT ...]   # reproduce.sh runs it after the data stage
+    python benchmarks/study/carry.py verify  --work WORK [--not-rendered SPLIT ...]   # reproduce.sh: after the data
     python benchmarks/study/carry.py halve   --work WORK --half-weights GLOB ... [--weights GLOB ...]
 
 A pack is a folder (small enough to commit) holding:
@@ -43,7 +43,7 @@ import re
 import shutil
 import sys
 from collections.abc import Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from wastegan.atomic import copy_file, write_json
@@ -170,7 +170,7 @@ def record_drift(work: Path, splits: dict[str, dict[str, object]]) -> None:
     lines = [json.loads(line) for line in log.read_text().splitlines() if line.strip()] if log.is_file() else []
     if any(entry["splits"] == splits for entry in lines):
         return
-    entry = {"recorded": datetime.now(timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
+    entry = {"recorded": datetime.now(UTC).isoformat(timespec="seconds"), "host": platform.node(),
              "cpu": cpu_model(), "splits": splits}
     with log.open("a") as out:  # one short line per append: a cut-off job leaves at most one partial line
         out.write(json.dumps(entry) + "\n")

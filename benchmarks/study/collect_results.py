@@ -882,7 +882,8 @@ def markdown(study, times, elapsed, data, gans, seg, selection, robot, bars, fou
                   f"{where}. Cells trained after that point saw these frames."]
         c = drift["check"]
         if c:
-            lines += [f"Drift check: the real-only seed-0 segmenter scores plant test mIoU {c['miou_rendered_here']:.4f} "
+            lines += [f"Drift check: the real-only seed-0 segmenter scores plant test mIoU "
+                      f"{c['miou_rendered_here']:.4f} "
                       f"on the new frames against {c['miou_carried']:.4f} carried ({c['delta_points']:+.2f} points; "
                       "per class " + ", ".join(f"{k} {v:+.2f}" for k, v in c["iou_delta_points"].items()) +
                       f"), beside a seed-to-seed std of {seed_std_points(seg):.2f} points for real-only plant "
