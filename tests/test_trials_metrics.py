@@ -184,3 +184,27 @@ def test_picks_per_minute_of_simulated_time_and_cycle_time():
     assert summary["picks_per_minute"] == pytest.approx(2 / 3.0)
     assert summary["median_cycle_s"] == pytest.approx(13.0) and summary["n_cycles"] == 2
     assert segmenter_summary(rows_for("s", [(1, True, True)]))["picks_per_minute"] is None  # no timings
+
+
+def test_a_row_carries_every_field_of_the_trial_record_and_the_report_its_paper_share(tmp_path):
+    """The record's fields are declared once (drake_systems.record): a row has them all, filled from a
+    trial or None before it ran, and the scenes' paper share reaches summary.json and summary.md."""
+    import dataclasses
+
+    from drake_systems.record import ROW_FIELDS, RUN_OWNED, TrialRecord, row_fields
+    from drake_systems.trials.report import write_report
+
+    declared = {f.name for f in dataclasses.fields(TrialRecord)}
+    run = build_protocol(1, 0)[0]
+    assert set(ROW_FIELDS) == declared - set(RUN_OWNED) and set(ROW_FIELDS) <= set(make_row("s", run, "error"))
+    record = TrialRecord(seed=3, contaminant_class=1, paper_only=False, scene=[], target_class=1, grasp=None,
+                         picked=False, predicted_class=None, grasp_object=None, grasp_object_class=None,
+                         recognized=False, grasp_success=False, held_object=None, failure_reason=None,
+                         final_phase="DONE", timings={"sim_time": 3.0}, paper_share=0.8)
+    rows = [make_row("s", run, "ok", **row_fields(record))]
+    rows += [make_row("s", r, "ok", **{**row_fields(record), "paper_share": share})
+             for r, share in zip(build_protocol(3, 0)[1:], (0.7, 0.9))]
+    summary = write_report(rows, tmp_path)
+    assert summary["segmenters"]["s"]["paper_share"] == pytest.approx({"median": 0.8, "p10": 0.72, "min": 0.7,
+                                                                       "n": 3})
+    assert "share of the pixels inside the bin that are paper" in (tmp_path / "summary.md").read_text()

@@ -16,7 +16,8 @@ app = typer.Typer(no_args_is_help=True, rich_markup_mode=None)  # plain help: no
 @app.command()
 @user_errors
 def render(
-    domain: str = typer.Option("plant", help="Domain preset: plant (ZeroWaste-like sorting line), lab (robot cell), "
+    domain: str = typer.Option("plant", help="Domain preset: plant (ZeroWaste-like sorting line), lab (robot cell, "
+                               "a paper layer over the bin floor), lab_sparse (the cell without the layer), "
                                "plant_v1 / lab_v1 (the first worlds) or a preset .yaml."),
     split: str = typer.Option("train", help="Split folder to write: train, val or test."),
     n: int = typer.Option(10, "--n", min=1, help="Number of frames."),

@@ -127,16 +127,23 @@ def run_metrics(run: Path, tests: dict[str, Path]) -> dict[str, Any]:
     from wastegan.atomic import write_json
     from wastegan.seg.eval import evaluate
 
+    from wastegan.hashing import file_sha256
+
     cache = run / "test.json"
     saved = json.loads(cache.read_text()) if cache.is_file() else {"metrics": {}}
     for name, root in tests.items():
-        if name not in saved["metrics"]:
+        # the set's meta.json (its world preset, seeds and sizes) tells a re-rendered set at the same path apart
+        meta = file_sha256(Path(root) / "meta.json") if (Path(root) / "meta.json").is_file() else None
+        kept = saved["metrics"].get(name)
+        if kept is None or kept.get("data") != str(root) or kept.get("meta_sha256") != meta:
             done = run / f"eval_{name}" / "metrics.json"  # a `seg eval --out RUN/eval_NAME` of the same data
             result = json.loads(done.read_text()) if done.is_file() else None
-            if result is None or Path(result["data"]).resolve() != Path(root).resolve():
+            stale = result is not None and meta is not None and \
+                done.stat().st_mtime < (Path(root) / "meta.json").stat().st_mtime  # evaluated before a re-render
+            if result is None or stale or Path(result["data"]).resolve() != Path(root).resolve():
                 result = evaluate(run / "best.pt", root, "test", progress=False)
             saved["metrics"][name] = {k: result[k] for k in ("miou", "iou", "ece", "ece_uncalibrated", "frames")}
-            saved["metrics"][name]["data"] = str(root)
+            saved["metrics"][name].update(data=str(root), meta_sha256=meta)
             write_json(cache, saved)
     return saved["metrics"]
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from drake_systems.record import row_fields
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import write_png
 from wastegan.classes import colorize_mask
@@ -104,23 +105,7 @@ class CellTrialRunner:
         data = record.to_dict()
         if artifacts is not None:
             write_thumbnail(thumbnail, artifacts, data.get("grasp"))
-        return {
-            "recognized": bool(data["recognized"]),
-            "grasp_success": bool(data["grasp_success"]),
-            "picked": bool(data["picked"]),
-            "predicted_class": data["predicted_class"],
-            "failure_reason": data["failure_reason"],
-            "failure_category": data["failure_category"],
-            "failure_detail": data["failure_detail"],
-            "lifted": bool(data["lifted"]),
-            "settled": bool(data["settled"]),
-            "settle_retries": int(data["settle_retries"]),
-            "scene": data["scene"],
-            "grasp": data["grasp"],
-            "timings": data["timings"],
-            "grasp_params": params.to_dict(),
-            "record": {k: v for k, v in data.items() if k not in ("scene", "grasp", "timings")},
-        }
+        return {**row_fields(data), "grasp_params": params.to_dict()}
 
 
 def write_thumbnail(path: Path, artifacts, grasp: dict | None) -> None:

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from drake_systems.record import ROW_FIELDS
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import _json_default, write_bytes  # the project's JSON conversions (numpy, Path)
 
@@ -58,20 +59,10 @@ def make_row(segmenter: str, run: RunSpec, status: str, **fields: Any) -> dict[s
         "segmenter": segmenter,
         **run.to_dict(),
         "status": status,
-        "recognized": None,  # grasp point on the contaminant with the right class (A_C)
-        "grasp_success": None,  # contaminant ended in the place bin (A_G)
-        "picked": None,  # the system selected a target at all (FPR on paper-only runs)
-        "predicted_class": None,
-        "failure_reason": None,  # "category: detail"
-        "failure_category": None,  # a drake_systems.failures.Failure value (None on success)
-        "failure_detail": None,  # the measurements behind it
-        "lifted": None,  # the vacuum lifted an object (on a paper-only run: paper lifted)
-        "settled": None,  # the scene was at rest when the robot observed
-        "settle_retries": None,  # settle extensions the scene needed before it was at rest
-        "error": None,
-        "scene": None,
-        "grasp": None,
+        # every field of the trial's record (drake_systems.record.TrialRecord), None until the trial ran
+        **dict.fromkeys(ROW_FIELDS),
         "timings": {},
+        "error": None,
         "thumbnail": None,
     }
     row.update(fields)
