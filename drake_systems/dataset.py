@@ -59,6 +59,7 @@ from wastegan.data.layout import (
     IMAGE_DIR,
     MASK_DIR,
     SPLITS,
+    check_set_size,
     frame_is_complete,
     read_meta,
     split_dir,
@@ -73,6 +74,9 @@ META_FORMAT = 1
 # 3: the sorting-line worlds (plant, lab) and the colour post-process; plant_v1 and lab_v1 render the
 # pixels version 2 rendered for plant and lab.
 RENDER_VERSION = 3
+
+
+MAX_PIXELS = 4096 * 4096  # the largest frame a render accepts (the renderer's buffers and the PNGs)
 
 
 def frame_seed(seed: int, split: str, index: int) -> int:
@@ -192,10 +196,10 @@ def render_dataset(domain: str, split: str, n: int, seed: int, out: str | os.Pat
     the temporary files a killed render left there are removed first."""
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}")
-    if n < 1:
-        raise ValueError(f"--n must be >= 1, got {n}")
-    if width < 16 or height < 16:
-        raise ValueError(f"image size must be at least 16x16 pixels, got {width}x{height}")
+    if width < 16 or height < 16 or width * height > MAX_PIXELS:
+        raise ValueError(f"image size must be at least 16x16 and at most {MAX_PIXELS} pixels, got {width}x{height}")
+    # a frame's PNGs (colour, mask, 16-bit depth) take at least a byte a pixel together
+    check_set_size(out, n, width * height)
     preset = load_preset(domain)
     root = Path(out)
     with folder_lock(root):  # one writer per dataset; so a killed run's temporary files can go
@@ -206,8 +210,8 @@ def render_dataset(domain: str, split: str, n: int, seed: int, out: str | os.Pat
 
 def _render_locked(preset: DomainPreset, split: str, n: int, seed: int, root: Path, width: int, height: int,
                    cache: MeshCache, progress: bool) -> dict:
-    missing = [i for i in range(n) if not frame_is_complete(root, split, frame_name(i), with_depth=True)]
-    meta = _merge_meta(root, build_meta(preset, split, seed, n, width, height), split, renders=bool(missing))
+    missing = any(not frame_is_complete(root, split, frame_name(i), with_depth=True) for i in range(n))
+    meta = _merge_meta(root, build_meta(preset, split, seed, n, width, height), split, renders=missing)
     root.mkdir(parents=True, exist_ok=True)
     write_meta(root, meta)
 

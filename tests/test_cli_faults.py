@@ -107,6 +107,20 @@ CASES = {
                                 ["checkpoint.pt", "not a wastegan segmenter"]),
     "sim tune held-out seed = tuning seed": (["sim", "tune", "--segmenter", "oracle", "--trials", "1",
                                               "--holdout-seed", "0", "--out", "{tmp}/b"], ["held-out", "seed"]),
+    # sizes: refused before the first item, not after a list over range(n)
+    "data render --n 10**12": (["data", "render", "--n", str(10**12), "--out", "{tmp}/d"], ["--n", "six digits"]),
+    "data render more than the disk": (["data", "render", "--n", "999999", "--width", "4096", "--height", "4096",
+                                        "--out", "{tmp}/d"], ["--n 999999", "GB free"]),
+    "gan generate --n 10**12": (["gan", "generate", "--checkpoint", "{gan}", "--n", str(10**12), "--out", "{tmp}/g"],
+                                ["--n", "six digits"]),
+    "sim trials no run": (["sim", "trials", "--segmenter", "oracle", "--runs", "0", "--paper-only-runs", "0",
+                           "--out", "{tmp}/b"], ["--runs", "no trial"]),
+    "sim tune bad storage URL": (["sim", "tune", "--segmenter", "oracle", "--trials", "1", "--runs-per-trial", "1",
+                                  "--paper-only-runs", "1", "--storage", "bogus://x", "--out", "{tmp}/b"],
+                                 ["bogus://x", "Optuna storage"]),
+    "sim tune truncated study.db": (["sim", "tune", "--segmenter", "oracle", "--trials", "1", "--runs-per-trial", "1",
+                                     "--paper-only-runs", "1", "--storage", "sqlite:///{afile}", "--out", "{tmp}/b"],
+                                    ["afile", "Optuna storage", "file is not a database"]),
 }
 
 

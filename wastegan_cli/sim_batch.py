@@ -127,6 +127,8 @@ def trials(
                               cell_config=config, grasp_params=own.get(name, params))
         for name, target in specs.items()
     }
+    if runs + paper_only_runs == 0:
+        raise ValueError("--runs and --paper-only-runs are both 0: the batch would run no trial")
     protocol = build_protocol(runs, paper_only_runs, seed)
     memory_limit = {} if max_worker_rss_mb is None else {"max_worker_rss_mb": max_worker_rss_mb}  # else the default
     try:

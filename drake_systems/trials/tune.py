@@ -190,8 +190,15 @@ def _open_study(storage_url: str, seed: int, n_startup_trials: int):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage_url, directions=list(DIRECTIONS),
-                                sampler=make_sampler(seed, n_startup_trials), load_if_exists=True)
+    try:
+        study = optuna.create_study(study_name=STUDY_NAME, storage=storage_url, directions=list(DIRECTIONS),
+                                    sampler=make_sampler(seed, n_startup_trials), load_if_exists=True)
+    except Exception as err:  # noqa: BLE001 - SQLAlchemy/Optuna raise many kinds for a bad URL or file
+        # an unknown scheme, a missing database driver, a truncated or non-SQLite file, a locked database
+        detail = " ".join(str(err).split())[:300]
+        raise ValueError(f"Optuna storage {storage_url}: not one this machine can open ({type(err).__name__}: "
+                         f"{detail}); give a database URL such as sqlite:///PATH/study.db, or a folder whose "
+                         "study.db is intact") from None
     if [d.name.lower() for d in study.directions] != list(DIRECTIONS):
         raise ValueError(f"{storage_url}: study {STUDY_NAME!r} is a single-objective study of an older version; "
                          "use another --out (or --storage) for the A_G/FPR study")

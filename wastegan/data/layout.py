@@ -21,6 +21,8 @@ from wastegan import atomic
 from wastegan.classes import NUM_CLASSES, VALID_MASK_VALUES
 
 SPLITS = ("train", "val", "test")
+# Frame and sample names carry six digits (``000123``, ``gan_000123``): a set holds at most this many.
+MAX_FRAMES = 1_000_000
 IMAGE_DIR, MASK_DIR, DEPTH_DIR = "data", "sem_seg", "depth"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
@@ -157,6 +159,22 @@ def write_frame(root: str | os.PathLike, split: str, name: str, rgb: np.ndarray,
     image_path = folder / IMAGE_DIR / f"{name}.png"
     atomic.write_png(image_path, rgb)
     return Frame(name, image_path, mask_path, depth_path)
+
+
+def check_set_size(root: str | os.PathLike, n: int, bytes_per_frame: int, option: str = "--n") -> None:
+    """Refuse a set of ``n`` frames that cannot be named (``MAX_FRAMES``) or that would not fit on the disk of
+    ``root`` at ``bytes_per_frame`` (a lower bound of one frame's files), before anything is written."""
+    import shutil
+
+    if not 1 <= n <= MAX_FRAMES:
+        raise ValueError(f"{option} must be in [1, {MAX_FRAMES}] (frame names have six digits), got {n}")
+    existing = Path(root)
+    while not existing.exists():
+        existing = existing.parent
+    free = shutil.disk_usage(existing).free
+    if n * bytes_per_frame > free:
+        raise ValueError(f"{option} {n}: at least {n * bytes_per_frame / 1e9:.1f} GB of frames, but {existing} has "
+                         f"{free / 1e9:.1f} GB free")
 
 
 def frame_is_complete(root: str | os.PathLike, split: str, name: str, with_depth: bool) -> bool:

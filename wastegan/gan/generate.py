@@ -10,6 +10,7 @@ interrupted run resumes where it stopped, and the batch size does not change wha
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from pathlib import Path
@@ -20,7 +21,14 @@ from tqdm import tqdm
 from wastegan import __version__
 from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
-from wastegan.data.layout import DatasetError, frame_is_complete, read_meta, write_frame, write_meta
+from wastegan.data.layout import (
+    DatasetError,
+    check_set_size,
+    frame_is_complete,
+    read_meta,
+    write_frame,
+    write_meta,
+)
 from wastegan.device import resolve_device
 from wastegan.gan.config import CHECKPOINT_FORMAT, GanConfig, config_from_dict
 from wastegan.gan.generator import Generator, build_generator
@@ -86,8 +94,7 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
                      min_confidence: float | None = None, split: str = "train", progress: bool = True,
                      weights: str = "ema", device: str | torch.device = "cpu") -> dict:
     """Write samples 0..n-1 that are not complete yet; returns {written, skipped, root, seconds_per_sample}."""
-    if n < 1:
-        raise ValueError(f"--n must be >= 1, got {n}")
+    check_set_size(out, n, 2 * 16 * 16)  # a patch and its mask: at least a byte a pixel, patches >= 16²
     if batch < 1:
         raise ValueError(f"--batch must be >= 1, got {batch}")
     if min_confidence is not None and not 0.0 <= min_confidence <= 1.0:
@@ -112,7 +119,6 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
             details = ", ".join(f"{k}: existing {a!r} vs requested {b!r}" for k, (a, b) in clash.items())
             raise DatasetError(f"{out / 'meta.json'}: this folder was generated with other settings ({details}); "
                                f"resume with the same ones or choose another --out")
-    todo = [i for i in range(n) if not frame_is_complete(out, split, sample_name(i), with_depth=False)]
     n_total = max(n, int(meta.get("generation", {}).get("n", 0))) if meta else n
     meta = {
         "source": SOURCE,
@@ -129,16 +135,25 @@ def generate_dataset(checkpoint: str | os.PathLike, n: int, out: str | os.PathLi
     }
     write_meta(out, meta)
     t0 = time.perf_counter()
-    bar = tqdm(total=n, initial=n - len(todo), desc="generate", disable=not progress, dynamic_ncols=True)
-    try:
-        for start in range(0, len(todo), batch):
-            indices = todo[start:start + batch]
+    written = 0
+    bar = tqdm(total=n, desc="generate", disable=not progress, dynamic_ncols=True)
+    try:  # the samples still to write are found as the run goes, a batch at a time (no list over range(n))
+        def pending():
+            for i in range(n):
+                if frame_is_complete(out, split, sample_name(i), with_depth=False):
+                    bar.update(1)  # kept from an earlier run
+                else:
+                    yield i
+
+        todo = pending()
+        while indices := list(itertools.islice(todo, batch)):
             images, masks = render_samples(g, seed, indices, min_confidence)
             for i, image, mask in zip(indices, images, masks):
                 write_frame(out, split, sample_name(i), image, mask)
+            written += len(indices)
             bar.update(len(indices))
     finally:
         bar.close()
     elapsed = time.perf_counter() - t0
-    return {"written": len(todo), "skipped": n - len(todo), "root": str(out),
-            "seconds_per_sample": elapsed / len(todo) if todo else None, "device": str(next(g.parameters()).device)}
+    return {"written": written, "skipped": n - written, "root": str(out),
+            "seconds_per_sample": elapsed / written if written else None, "device": str(next(g.parameters()).device)}
