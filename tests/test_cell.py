@@ -41,11 +41,21 @@ def test_diagram_builds_with_the_oracle_and_exposes_handles(oracle_cell):
     assert set(cell.systems) == {"segmenter", "grasp_selector", "suction", "planner"}
     assert cell.plant.is_finalized() and cell.diagram is not None and cell.camera is cell.station.camera
     assert cell.steps.planner is cell.systems["planner"]
-    context = cell.diagram.CreateDefaultContext()
+    assert cell.systems["segmenter"].is_oracle
+    # on the settled scene the oracle's grasp lies on the scene's contaminant, with its class
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(cell.diagram)
+    assert cell.steps.settle(simulator).settled
+    context = simulator.get_context()
     selector = cell.systems["grasp_selector"]
     result = selector.GetOutputPort("grasp").Eval(selector.GetMyContextFromRoot(context))
-    assert isinstance(result, GraspResult)
-    assert cell.systems["segmenter"].is_oracle
+    assert isinstance(result, GraspResult) and result.grasps, result.reason
+    _, _, label = cell.station.render(context)
+    truth = cell.station.labels_to_classes(label)
+    u, v = result.grasps[0].pixel
+    contaminant = next(o.class_id for o in cell.spec.objects if o.class_id != 0)
+    assert truth[v, u] == result.grasps[0].class_id == contaminant
 
 
 def test_diagram_builds_with_a_tiny_checkpoint(tmp_path):

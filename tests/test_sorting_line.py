@@ -4,6 +4,8 @@ lab_v1 (same frames as before), and a tiny render of the new plant domain."""
 from __future__ import annotations
 
 import hashlib
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,16 +17,22 @@ from drake_systems.postprocess import ImageEffects, apply_effects, motion_blur_k
 from drake_systems.presets import PostProcessPreset, load_preset
 from drake_systems.scene import sample_scene
 
-# sha256[:16] of (rgb, mask) bytes of frame i of split "train", seed 0, at 96x72, as the first worlds render
-# (domains "plant" and "lab" of render version 2, before the sorting-line revision) with the library versions
-# pinned in pyproject.toml. The plant_v1 digests were recorded again when the pins were added: the first
-# ones (42f83abbf81c7fe6 / 6d6e1883a31bbe83, aba1620421c0a178 / 402730b4b7085a78) came from earlier releases
-# of those libraries, and the same code renders other plant_v1 frames under the releases of today.
-FIRST_WORLD_FRAMES = {
-    ("plant_v1", 0): ("ba1460cad781fb7e", "2551f84ee4e53251"),
-    ("plant_v1", 1): ("c8e9aa79cca52524", "c6028de4a5f6840c"),
-    ("lab_v1", 0): ("c350c95be1aa80f3", "0cc479265e04be22"),
+# Frame i of split "train", seed 0, at 96x72, as the first worlds render (domains "plant" and "lab" of render
+# version 2, before the sorting-line revision) with the library versions pinned in pyproject.toml: the
+# scene spec's sha256[:16] (sampling is NumPy and mesh generation, the same on every CPU) and the frames
+# themselves in tests/data/first_world_frames.npz. The frames are compared by content, not by bytes: VTK's
+# rasteriser and the physics settle round differently on other CPUs, so a label image may differ at a few
+# edge pixels and colour by a few levels there. (Their byte digests on the machine that recorded them:
+# plant_v1 0 ba1460cad781fb7e / 2551f84ee4e53251, plant_v1 1 c8e9aa79cca52524 / c6028de4a5f6840c,
+# lab_v1 0 c350c95be1aa80f3 / 0cc479265e04be22.)
+FIRST_WORLD_SPECS = {
+    ("plant_v1", 0): "483cb70c78399d03",
+    ("plant_v1", 1): "aa02ae183b9dedcc",
+    ("lab_v1", 0): "6d0c42ee1914c447",
 }
+FIRST_WORLD_FRAMES = Path(__file__).parent / "data" / "first_world_frames.npz"
+MAX_LABEL_CHANGE = 0.005  # share of pixels whose class may differ (object edges)
+MAX_MEAN_COLOUR_CHANGE = 2.0  # grey levels, mean absolute difference over the frame
 
 
 @pytest.fixture(scope="module")
@@ -67,13 +75,17 @@ def test_each_effect_does_what_it_says():
         apply_effects(grey.astype(np.float32), ImageEffects(noise_sigma=1.0))
 
 
-@pytest.mark.parametrize("domain,index", sorted(FIRST_WORLD_FRAMES))
+@pytest.mark.parametrize("domain,index", sorted(FIRST_WORLD_SPECS))
 def test_first_worlds_render_the_frames_they_rendered_before(cache, domain, index):
     spec = sample_scene(domain, frame_seed(0, "train", index), width=96, height=72, cache=cache)
+    assert hashlib.sha256(json.dumps(spec.to_dict(), sort_keys=True).encode()).hexdigest()[:16] == \
+        FIRST_WORLD_SPECS[(domain, index)]
     frame = render_frame(spec, cache)
-    digest = (hashlib.sha256(frame["rgb"].tobytes()).hexdigest()[:16],
-              hashlib.sha256(frame["mask"].tobytes()).hexdigest()[:16])
-    assert digest == FIRST_WORLD_FRAMES[(domain, index)]
+    stored = np.load(FIRST_WORLD_FRAMES)
+    rgb, mask = stored[f"{domain}_{index}_rgb"], stored[f"{domain}_{index}_mask"]
+    assert frame["mask"].shape == mask.shape and (frame["mask"] != mask).mean() <= MAX_LABEL_CHANGE
+    assert np.abs(frame["rgb"].astype(float) - rgb).mean() <= MAX_MEAN_COLOUR_CHANGE
+    assert len(np.unique(mask)) >= 2  # the stored frame shows objects, not an empty surface
     assert all(o.object_set == "basic" for o in spec.objects) and spec.effects.identity
 
 
