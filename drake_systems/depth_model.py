@@ -45,7 +45,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import time
 from pathlib import Path
 
 import cv2
@@ -315,8 +314,6 @@ class KinectDepthSystem(LeafSystem):
         self.DeclareAbstractOutputPort(
             "depth_image", lambda: AbstractValue.Make(ImageDepth32F(color_camera.width, color_camera.height)),
             self._calc, {self.time_ticket(), self._depth_in.ticket(), self._label_in.ticket()})
-        self.last_seconds = 0.0
-        self.evaluations = 0
 
     @property
     def depth_camera(self) -> PinholeCamera:
@@ -332,8 +329,5 @@ class KinectDepthSystem(LeafSystem):
     def _calc(self, context, output) -> None:
         ideal = self._depth_in.Eval(context).data[..., 0]  # renders the depth camera (not timed here)
         labels = self._label_in.Eval(context).data[..., 0]
-        start = time.perf_counter()
         registered = self.measure(ideal, labels, context.get_time())
         output.get_mutable_value().mutable_data[:, :, 0] = registered
-        self.last_seconds = time.perf_counter() - start
-        self.evaluations += 1

@@ -22,8 +22,9 @@ sensor's ``body_pose_in_world`` port; ``seal``, the cup's ``SealModel``, for the
 
 All compute lazily in a Drake cache entry that depends only on their inputs: the network runs when
 someone asks for the output after the inputs changed, i.e. once per observation when the planner
-reads the grasp once (never on every simulation step). ``last_seconds`` records the wall time of the
-most recent computation.
+reads the grasp once (never on every simulation step). A ``Segmentation`` carries the wall time of its
+computation. As Drake asks of calc functions, none of them changes its System: what a computation
+produced lives in the Context's cache entry and leaves through the output ports.
 """
 
 from __future__ import annotations
@@ -72,9 +73,6 @@ class _SegmenterBase(LeafSystem):
                                        lambda c, o: o.set_value(self._get(c).confidence), ticket)
         self.DeclareAbstractOutputPort("logits", lambda: AbstractValue.Make(None),
                                        lambda c, o: o.set_value(self._get(c).logits), ticket)
-        self.last_seconds = 0.0
-        self.evaluations = 0
-        self.last: Segmentation | None = None  # the most recent result (for montages and records)
 
     def _get(self, context) -> Segmentation:
         return self._cache.Eval(context)
@@ -85,9 +83,7 @@ class _SegmenterBase(LeafSystem):
     def _calc(self, context, value) -> None:
         start = time.perf_counter()
         seg = self._segment(context)
-        seg.seconds = self.last_seconds = time.perf_counter() - start
-        self.evaluations += 1
-        self.last = seg
+        seg.seconds = time.perf_counter() - start
         value.set_value(seg)
 
 
@@ -152,8 +148,6 @@ class GraspSelectorSystem(LeafSystem):
             allocate=lambda: AbstractValue.Make(GraspResult([], "not evaluated")), calc=self._compute), tickets)
         self.DeclareAbstractOutputPort("grasp", lambda: AbstractValue.Make(GraspResult([], "not evaluated")),
                                        lambda c, o: o.set_value(self._cache.Eval(c)), {self._cache.ticket()})
-        self.last_seconds = 0.0
-        self.evaluations = 0
 
     @property
     def params(self):
@@ -169,9 +163,6 @@ class GraspSelectorSystem(LeafSystem):
         logits = self._logits.Eval(context)
         depth = np.array(self._depth.Eval(context).data[..., 0], dtype=np.float32)
         camera = self.camera_at(self._pose.Eval(context))
-        start = time.perf_counter()
         result = select_grasps(labels, logits, depth, camera, self._params, seal=self._seal,
                                workspace=self._workspace)
-        self.last_seconds = time.perf_counter() - start
-        self.evaluations += 1
         value.set_value(result)

@@ -87,7 +87,22 @@ def test_trial_arguments_are_checked(oracle_cell):
 
 
 @pytest.mark.slow
-def test_oracle_trial_on_an_easy_seed_puts_the_contaminant_in_the_bin(oracle_cell):
+def test_oracle_trial_on_an_easy_seed_puts_the_contaminant_in_the_bin(oracle_cell, monkeypatch):
+    from wastegan import grasp
+
+    calls = {"segment": 0, "select": 0}
+    system, select = type(oracle_cell.systems["segmenter"]), grasp.select_grasps
+
+    def segment(self, context, real=system._segment):
+        calls["segment"] += 1
+        return real(self, context)
+
+    def counted_select(*args, **kwargs):
+        calls["select"] += 1
+        return select(*args, **kwargs)
+
+    monkeypatch.setattr(system, "_segment", segment)
+    monkeypatch.setattr(grasp, "select_grasps", counted_select)
     record = oracle_cell.run_trial(EASY_SEED, contaminant_class=EASY_CLASS)
     assert isinstance(record, TrialRecord)
     assert record.recognized and record.picked and record.predicted_class == EASY_CLASS
@@ -99,8 +114,7 @@ def test_oracle_trial_on_an_easy_seed_puts_the_contaminant_in_the_bin(oracle_cel
     assert all(record.timings[k] >= 0 for k in ("settle", "perceive", "plan", "execute"))
     json.dumps(record.to_dict())  # JSON-ready
     # perception ran once for the observation, not on every simulation step
-    assert oracle_cell.systems["segmenter"].evaluations == 1
-    assert oracle_cell.systems["grasp_selector"].evaluations == 1
+    assert calls == {"segment": 1, "select": 1}
 
 
 @pytest.mark.slow
