@@ -1,7 +1,7 @@
 """Perception LeafSystems of the sorting cell: the segmenters and the suction grasp selector.
 
-Segmenters (each outputs ``labels`` (H, W) uint8, ``confidence`` (H, W) float32, the softmax
-probability of the predicted class, and ``logits`` (C, H, W) float32 or None):
+Segmenters (each outputs ``labels`` (H, W) uint8, ``logits`` (C, H, W) float32 or None, and
+``confidence`` (H, W) float32, the softmax probability of the predicted class, computed only when read):
 
 * ``SegmenterSystem``: a loaded ``wastegan.seg.Segmenter``; its one input is ``color_image``, the
   camera's RGB image. It never sees the ground truth. ``device`` (``cpu``, ``auto``, ``cuda[:N]``) moves
@@ -44,7 +44,6 @@ from wastegan.camera import PinholeCamera
 @dataclasses.dataclass
 class Segmentation:
     labels: np.ndarray  # (H, W) uint8 class ids
-    confidence: np.ndarray  # (H, W) float32 in [0, 1]
     logits: np.ndarray | None  # (C, H, W) float32, None for the oracle
     seconds: float = 0.0  # wall time of the computation
 
@@ -63,19 +62,24 @@ class _SegmenterBase(LeafSystem):
     is_oracle = False
 
     def _declare_outputs(self, width: int, height: int, input_port) -> None:
-        empty = Segmentation(np.zeros((height, width), np.uint8), np.zeros((height, width), np.float32), None)
+        empty = Segmentation(np.zeros((height, width), np.uint8), None)
         self._cache = self.DeclareCacheEntry("segmentation", ValueProducer(
             allocate=lambda: AbstractValue.Make(empty), calc=self._calc), {input_port.ticket()})
         ticket = {self._cache.ticket()}
         self.DeclareAbstractOutputPort("labels", lambda: AbstractValue.Make(empty.labels),
                                        lambda c, o: o.set_value(self._get(c).labels), ticket)
-        self.DeclareAbstractOutputPort("confidence", lambda: AbstractValue.Make(empty.confidence),
-                                       lambda c, o: o.set_value(self._get(c).confidence), ticket)
+        # computed when someone reads it (the grasp selector does not): a full-frame softmax per observation
+        self.DeclareAbstractOutputPort("confidence", lambda: AbstractValue.Make(np.zeros((height, width), np.float32)),
+                                       lambda c, o: o.set_value(self._confidence(c)), ticket)
         self.DeclareAbstractOutputPort("logits", lambda: AbstractValue.Make(None),
                                        lambda c, o: o.set_value(self._get(c).logits), ticket)
 
     def _get(self, context) -> Segmentation:
         return self._cache.Eval(context)
+
+    def _confidence(self, context) -> np.ndarray:
+        seg = self._get(context)
+        return np.ones(seg.labels.shape, np.float32) if seg.logits is None else softmax_confidence(seg.logits)
 
     def _segment(self, context) -> Segmentation:
         raise NotImplementedError
@@ -107,7 +111,7 @@ class SegmenterSystem(_SegmenterBase):
     def _segment(self, context) -> Segmentation:
         rgb = np.ascontiguousarray(self._color.Eval(context).data[..., :3])
         labels, logits = self._segmenter.predict(rgb)
-        return Segmentation(labels, softmax_confidence(logits), logits)
+        return Segmentation(labels, logits)
 
 
 class OracleSegmenterSystem(_SegmenterBase):
@@ -124,7 +128,7 @@ class OracleSegmenterSystem(_SegmenterBase):
 
     def _segment(self, context) -> Segmentation:
         labels = self._label_to_class(self._label.Eval(context).data[..., 0])
-        return Segmentation(labels, np.ones(labels.shape, np.float32), None)
+        return Segmentation(labels, None)
 
 
 class GraspSelectorSystem(LeafSystem):

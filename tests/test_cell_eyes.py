@@ -31,7 +31,7 @@ class PaintingSegmenter(OracleSegmenterSystem):
         instances = labels_to_instances(render, self._scene)
         target = (instances == 0) & (classes == 0) if self._paint == "cell" else (instances > 0) & (classes == 0)
         labels = np.where(target, RIGID, 0).astype(np.uint8)
-        return Segmentation(labels, np.ones(labels.shape, np.float32), None)
+        return Segmentation(labels, None)
 
 
 def _trial(paint: str):
