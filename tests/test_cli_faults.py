@@ -42,8 +42,11 @@ def files(tmp_path_factory):
     broken = make_toy_dataset(base / "broken", splits=(("train", 2),))
     (broken / "meta.json").write_text('{"classes": ')
     one = make_toy_dataset(base / "one", splits=(("train", 1),))
+    badcam = make_toy_dataset(base / "badcam", splits=(("train", 2),))
+    (badcam / "meta.json").write_text('{"camera": {"width": "wide", "height": 48, "fx": 50.0, "fy": 50.0, '
+                                      '"cx": 31.5, "cy": 23.5}}')
     return {"base": base, "data": data, "afile": base / "afile", "random": base / "random.pt",
-            "gan": base / "gan" / "checkpoint.pt", "listed": listed, "broken": broken, "one": one}
+            "gan": base / "gan" / "checkpoint.pt", "listed": listed, "broken": broken, "one": one, "badcam": badcam}
 
 
 def run(args: list[str]):
@@ -78,6 +81,7 @@ CASES = {
     "seg train --out FILE": (["seg", "train", "--real", "{data}", "--preset", "tiny", "--out", "{afile}"], ["--out"]),
     "data check meta.json list": (["data", "check", "{listed}"], ["meta.json", "JSON object"]),
     "data check meta.json broken": (["data", "check", "{broken}"], ["meta.json", "not valid JSON"]),
+    "data check meta.json camera type": (["data", "check", "{badcam}"], ["meta.json", "camera: width", "'wide'"]),
     "seg train meta.json list": (["seg", "train", "--real", "{listed}", "--preset", "tiny", "--out", "{tmp}/r"],
                                  ["meta.json", "JSON object"]),
     "gan train meta.json list": (["gan", "train", "--data", "{listed}", "--preset", "tiny", "--steps", "1",

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wastegan.camera import PinholeCamera
+from wastegan.config import from_dict
 from wastegan.data.layout import SPLITS, DatasetError, list_frames, read_depth, read_image, read_mask, read_meta
 
 
@@ -30,7 +32,12 @@ def check_dataset(root: str | os.PathLike, splits: tuple[str, ...] | None = None
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"{root}: dataset folder not found")
-    read_meta(root)  # absent is fine (ZeroWaste-f has none); present, it must be a JSON object
+    meta = read_meta(root)  # absent is fine (ZeroWaste-f has none); present, it must be a JSON object
+    if "camera" in meta:  # the intrinsics grasp deprojection reads: typed, finite, positive sizes
+        camera = from_dict(PinholeCamera, meta["camera"], f"{Path(root) / 'meta.json'}: camera")
+        if camera.width < 1 or camera.height < 1 or camera.fx <= 0 or camera.fy <= 0:
+            raise DatasetError(f"{Path(root) / 'meta.json'}: camera: width, height, fx and fy must be > 0, got "
+                               f"{camera.width}, {camera.height}, {camera.fx}, {camera.fy}")
     if splits is None:
         splits = tuple(s for s in SPLITS if (root / s).is_dir())
         if not splits:
