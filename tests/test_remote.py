@@ -95,4 +95,10 @@ def test_cli_train_many_local_and_bad_plans(tmp_path):
     assert json.loads((tmp_path / "b" / "summary.json").read_text())["steps"] == 2
     plan.write_text(yaml.safe_dump({"runs": [{"out": "x", "date": "y"}]}))
     bad = runner.invoke(app, ["gan", "train-many", "--plan", str(plan), "--executor", "local"])
-    assert bad.exit_code == 2 and "error:" in bad.output and "keys: out, data" in bad.output, bad.output
+    assert bad.exit_code == 2 and "error:" in bad.output and "runs.0.date: unknown key" in bad.output, bad.output
+    # every run is checked before the first one trains: a later run's wrong type stops the batch at once
+    plan.write_text(yaml.safe_dump({"runs": [{**runs[0], "out": str(tmp_path / "c")},
+                                             {**runs[1], "out": str(tmp_path / "d"), "steps": "many"}]}))
+    bad = runner.invoke(app, ["gan", "train-many", "--plan", str(plan), "--executor", "local"])
+    assert bad.exit_code == 2 and "runs.1.steps: input should be a valid integer, got 'many'" in bad.output
+    assert not (tmp_path / "c").exists()

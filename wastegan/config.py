@@ -82,19 +82,26 @@ def _json_value(value: Any) -> Any:
     raise TypeError(f"not a config value: {value!r}")
 
 
-def _first_problem(err: ValidationError, cls: type) -> str:
-    """The first error of ``err`` as ``key.path: what was expected, got VALUE``."""
-    problem = err.errors()[0]
-    where = ".".join(str(part) for part in problem["loc"])
-    if problem["type"] == "unexpected_keyword_argument":
-        owner = cls
-        for part in problem["loc"][:-1]:  # the dataclass that holds the unknown key, for its field names
-            hint = typing.get_type_hints(owner).get(str(part)) if dataclasses.is_dataclass(owner) else None
-            members = [h for h in (typing.get_args(hint) or (hint,)) if dataclasses.is_dataclass(h)]
-            owner = members[0] if members else owner
-        fields = ", ".join(f.name for f in dataclasses.fields(owner))
-        return f"{where}: unknown key for {owner.__name__}; expected some of {fields}"
-    return f"{where or cls.__name__}: {problem['msg'][0].lower()}{problem['msg'][1:]}, got {problem.get('input')!r}"
+def _problems(err: ValidationError, cls: type, limit: int = 3) -> str:
+    """The errors of ``err`` as ``key.path: what was expected, got VALUE``, the first ``limit`` of them."""
+    lines = []
+    for problem in err.errors()[:limit]:
+        where = ".".join(str(part) for part in problem["loc"])
+        if problem["type"] == "unexpected_keyword_argument":
+            owner = cls
+            for part in problem["loc"][:-1]:  # the dataclass that holds the unknown key, for its field names
+                hint = typing.get_type_hints(owner).get(str(part)) if dataclasses.is_dataclass(owner) else None
+                members = [h for h in (typing.get_args(hint) or (hint,)) if dataclasses.is_dataclass(h)]
+                owner = members[0] if members else owner
+            fields = ", ".join(f.name for f in dataclasses.fields(owner))
+            lines.append(f"{where}: unknown key for {owner.__name__}; expected some of {fields}")
+        elif problem["type"] == "missing":
+            lines.append(f"{where}: missing (a required key)")
+        else:
+            message = problem["msg"][0].lower() + problem["msg"][1:]
+            lines.append(f"{where or cls.__name__}: {message}, got {problem.get('input')!r}")
+    more = len(err.errors()) - limit
+    return "; ".join(lines) + (f"; and {more} more" if more > 0 else "")
 
 
 def from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
@@ -110,7 +117,7 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
     try:
         return _adapter(cls).validate_json(text)
     except ValidationError as err:
-        raise ConfigError(f"{source}: {_first_problem(err, cls)}") from None
+        raise ConfigError(f"{source}: {_problems(err, cls)}") from None
 
 
 def named_in(source: str | os.PathLike, check: typing.Callable[[], T]) -> T:

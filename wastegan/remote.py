@@ -95,6 +95,29 @@ class GanRun:
     overrides: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)  # e.g. {"train": {...}}
 
 
+@dataclasses.dataclass
+class GanPlan:
+    """A ``gan train-many`` plan file: ``runs:``, a list of ``GanRun`` mappings."""
+
+    runs: list[GanRun] = dataclasses.field(default_factory=list)
+
+
+def load_plan(path: str | os.PathLike) -> GanPlan:
+    """A plan YAML, typed (wastegan.config) and checked before any run starts: at least one run, steps >= 1,
+    every run's preset and overrides valid. Errors name the file and the run."""
+    from wastegan.config import load_yaml, named_in
+    from wastegan.gan.config import load_preset
+
+    plan = load_yaml(GanPlan, path)
+    if not plan.runs:
+        raise ValueError(f"{path}: expected `runs:` with a list of runs")
+    for i, run in enumerate(plan.runs):
+        if run.steps < 1:
+            raise ValueError(f"{path}: runs.{i}.steps must be >= 1, got {run.steps}")
+        named_in(f"{path}: runs.{i}", lambda run=run: load_preset(run.preset, run.overrides))
+    return plan
+
+
 def train_gan_run(run: GanRun | dict, device: str = "auto", amp: bool = False, progress: bool = True) -> dict:
     """Train (or continue) one GAN run on ``device``; returns its summary.json content."""
     from wastegan.config import to_dict

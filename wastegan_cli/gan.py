@@ -135,20 +135,11 @@ def train_many(
 ) -> None:
     """Several GAN runs at once, as Ray tasks spread over the GPUs of a machine or cluster (each continues
     its checkpoint when it has one)."""
-    import yaml
-
-    from wastegan.remote import GanRun, train_gan_runs
+    from wastegan.remote import load_plan, train_gan_runs
 
     if not plan.is_file():
         raise FileNotFoundError(f"--plan: {plan} not found")
-    runs = (yaml.safe_load(plan.read_text()) or {}).get("runs")
-    if not isinstance(runs, list) or not runs:
-        raise ValueError(f"{plan}: expected `runs:` with a list of runs")
-    try:
-        runs = [GanRun(**r) for r in runs]
-    except TypeError as err:
-        raise ValueError(f"{plan}: {err} (keys: {', '.join(GanRun.__dataclass_fields__)})") from None
-    for summary in train_gan_runs(runs, executor, gpus_per_run, address, device, amp):
+    for summary in train_gan_runs(load_plan(plan).runs, executor, gpus_per_run, address, device, amp):
         wrote("checkpoint", summary["checkpoint"])
 
 
