@@ -125,9 +125,8 @@ def ship(work: Path, out: Path) -> list[Path]:
 def run_metrics(run: Path, tests: dict[str, Path]) -> dict[str, Any]:
     """{test name: {miou, iou}} of run/best.pt on each test root's test split (cached in run/test.json)."""
     from wastegan.atomic import write_json
-    from wastegan.seg.eval import evaluate
-
     from wastegan.hashing import file_sha256
+    from wastegan.seg.eval import evaluate
 
     cache = run / "test.json"
     saved = json.loads(cache.read_text()) if cache.is_file() else {"metrics": {}}
