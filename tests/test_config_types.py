@@ -105,6 +105,7 @@ def test_every_key_of_every_shipped_file_is_type_checked(tmp_path):
                 else:
                     assert not (must_refuse(original, kind) or kind == "nan"), f"accepted {where}"
                 checked += 1
+    print(f"{checked} mutated files loaded, {refused} refused")
     assert checked > 1500 and refused > 1000, (checked, refused)
 
 
