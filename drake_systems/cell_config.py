@@ -110,6 +110,12 @@ class SortingCellConfig:
             raise ValueError(f"robot_base must be [x, y, z, yaw], got {self.robot_base!r}")
         if not self.max_trial_time > 0 or not self.check_interval > 0:
             raise ValueError("max_trial_time and check_interval must be > 0")
+        for name in ("time_step", "settle_max_time"):  # None keeps the scene preset's value
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0 seconds (or null: the scene preset's), got {value!r}")
+        if self.n_paper is not None and self.n_paper < 0:
+            raise ValueError(f"n_paper must be >= 0 (or null: the preset's range), got {self.n_paper!r}")
         # the IK's cone against the bellows: a tool tilted by the full cone must still seal on a flat face
         opening = self.suction.opening_at_tilt(self.planner.approach_cone_deg)
         if not opening < self.suction.seal_tolerance:

@@ -128,3 +128,10 @@ def test_a_key_that_moved_says_where_it_went(tmp_path):
     moved = r"planner\.approach_offset: unknown key .*is now GraspParams\.approach_offset_m"
     with pytest.raises(ValueError, match=moved):
         SortingCellConfig.from_yaml(cell)
+
+
+def test_a_range_error_of_the_cell_is_one_line_before_drake_sees_it(tmp_path):
+    cell = tmp_path / "cell.yaml"
+    cell.write_text("time_step: -0.001\n")
+    with pytest.raises(ConfigError, match=r"cell\.yaml: time_step must be > 0 seconds .*got -0\.001$"):
+        SortingCellConfig.from_yaml(cell)

@@ -97,6 +97,9 @@ def _problems(err: ValidationError, cls: type, limit: int = 3) -> str:
             lines.append(f"{where}: unknown key for {owner.__name__}; expected some of {fields}")
         elif problem["type"] == "missing":
             lines.append(f"{where}: missing (a required key)")
+        elif problem["type"] == "value_error":  # the dataclass's own check (__post_init__) refused the values
+            error = problem.get("ctx", {}).get("error", problem["msg"])
+            lines.append(f"{where + ': ' if where else ''}{error}")
         else:
             message = problem["msg"][0].lower() + problem["msg"][1:]
             lines.append(f"{where or cls.__name__}: {message}, got {problem.get('input')!r}")
