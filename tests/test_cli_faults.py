@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import json
 import logging
+import os
 import subprocess
 import sys
 import time
@@ -372,3 +373,28 @@ def test_ctrl_c_is_one_line_exit_130_and_the_run_resumes(files, tmp_path, comman
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr and stderr.count("interrupted: finished outputs are kept") == 1, stderr
     assert state.is_file()
+
+
+def test_ctrl_c_of_a_trial_batch_with_workers_is_one_line_and_no_worker_traceback(tmp_path):
+    """The terminal's SIGINT reaches the batch and its workers alike: the workers ignore it, the batch keeps
+    the finished rows and ends them; exit 130 with one line, no traceback from any process."""
+    import signal
+
+    from conftest import sparse_lab_cell
+
+    cell = tmp_path / "cell.yaml"
+    sparse_lab_cell().save(cell)
+    out = tmp_path / "batch"
+    process = subprocess.Popen([sys.executable, "-m", "wastegan_cli", "sim", "trials", "--segmenter", "oracle",
+                                "--runs", "8", "--paper-only-runs", "0", "--workers", "2", "--cell-config", str(cell),
+                                "--no-thumbnails", "--out", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    rows = out / "results.jsonl"
+    deadline = time.monotonic() + 300
+    while not (rows.is_file() and rows.read_text().strip()) and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGINT)  # the whole process group, as Ctrl-C in a terminal
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr and stderr.count("interrupted: finished outputs are kept") == 1, stderr
+    assert len(rows.read_text().splitlines()) >= 1  # the finished rows are kept for the resume
