@@ -19,6 +19,11 @@ from pathlib import Path
 LOCK_NAME = ".lock"
 
 
+def contents(folder: str | os.PathLike) -> list[Path]:
+    """What ``folder`` holds besides its lock file: a folder whose only entry is the lock is empty."""
+    return [p for p in Path(folder).iterdir() if p.name != LOCK_NAME]
+
+
 class FolderInUse(ValueError):
     """Another process holds the folder's lock (the message names the folder, the option and the pid)."""
 
@@ -49,7 +54,7 @@ def folder_lock(folder: str | os.PathLike, option: str = "--out") -> Iterator[Pa
         try:
             yield path
         finally:
-            if created and [p.name for p in folder.iterdir()] == [LOCK_NAME]:
+            if created and not contents(folder):
                 # The job failed before writing anything: leave no folder behind, as if it never ran.
                 path.unlink()
                 folder.rmdir()

@@ -164,6 +164,7 @@ def generate(
     from wastegan.data.layout import IMAGE_DIR, MASK_DIR, split_dir
     from wastegan.gan.generate import generate_dataset
     from wastegan.gan.perf import reuse_freed_memory
+
     check_out_dir(out)
     reuse_freed_memory()
     dev = select_device(device)

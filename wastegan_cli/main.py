@@ -48,5 +48,6 @@ def main() -> None:
                   "has one) to continue", file=sys.stderr)
         raise
 
+
 if __name__ == "__main__":
     main()

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from wastegan.data.layout import DatasetError
-from wastegan.locking import LOCK_NAME
+from wastegan.locking import LOCK_NAME, contents
 from wastegan_cli.common import (
     AMP_HELP,
     DEVICE_HELP,
@@ -67,7 +67,7 @@ def _forget_unstarted_run(out: Path, remove_folder: bool) -> None:
         return
     for name in _RUN_RECORDS:
         (out / name).unlink(missing_ok=True)
-    if remove_folder and all(p.name == LOCK_NAME for p in out.iterdir()):
+    if remove_folder and not contents(out):
         (out / LOCK_NAME).unlink(missing_ok=True)
         out.rmdir()
 
@@ -120,7 +120,7 @@ def train(
         print(f"model {cfg.arch} / {cfg.encoder} at scale {cfg.scale} on {cfg.crop}² crops; encoder weights: "
               f"{describe_encoder_weights(cfg.encoder, cfg.encoder_weights)}")
     existed = out.exists()
-    fresh = not resume and not (existed and any(p.name != LOCK_NAME for p in out.iterdir()))
+    fresh = not resume and not (existed and contents(out))
     try:
         with writer_lock(out), distributed(dev) as ctx:
             summary = train_segmenter(cfg, real, out, synthetic=synthetic, ratio=ratio, resume=resume,

@@ -116,6 +116,8 @@ def trials(
     check_out_dir(out)
     if incomplete not in ("exclude", "fail"):
         raise ValueError(f"--incomplete must be 'exclude' or 'fail', got {incomplete!r}")
+    if runs + paper_only_runs == 0:  # before any checkpoint is loaded
+        raise ValueError("--runs and --paper-only-runs are both 0: the batch would run no trial")
     specs = parse_segmenters(segmenter)
     # None: the cell's default GraspParams, sized to its suction cup
     params = GraspParams.from_yaml(grasp_params).to_dict() if grasp_params else None
@@ -127,8 +129,6 @@ def trials(
                               cell_config=config, grasp_params=own.get(name, params))
         for name, target in specs.items()
     }
-    if runs + paper_only_runs == 0:
-        raise ValueError("--runs and --paper-only-runs are both 0: the batch would run no trial")
     protocol = build_protocol(runs, paper_only_runs, seed)
     memory_limit = {} if max_worker_rss_mb is None else {"max_worker_rss_mb": max_worker_rss_mb}  # else the default
     try:

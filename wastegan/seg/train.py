@@ -66,7 +66,7 @@ from wastegan.config import from_dict, load_yaml, named_in, save_yaml, to_dict
 from wastegan.data.loader import FOCUS_BALANCES
 from wastegan.device import AMP_DTYPE, check_amp, resolve_device, rng_states, set_rng_states
 from wastegan.distributed import DistContext, ShardedBatchSampler, current, rank_seed
-from wastegan.locking import LOCK_NAME
+from wastegan.locking import contents
 from wastegan.pretrained import IMAGENET_MEAN, IMAGENET_STD, IMAGENET_WEIGHTS, PRETRAINED, weights_for_encoder
 from wastegan.seg.data import WEIGHTINGS, build_training_data
 from wastegan.seg.infer import (
@@ -394,7 +394,7 @@ def _prepare_run_folder(out: Path, record: dict[str, Any], resume: bool) -> bool
             detail = "; ".join(f"{k}: {saved.get(k)!r} -> {record.get(k)!r}" for k in diffs)
             raise RunFolderError(f"{run_json}: --resume with different settings ({detail}); use another --out")
         return state.is_file()
-    if out.exists() and (not out.is_dir() or any(p.name != LOCK_NAME for p in out.iterdir())):
+    if out.exists() and (not out.is_dir() or contents(out)):
         raise RunFolderError(f"{out}: exists and is not an empty run folder; refusing to write into it")
     return False
 
