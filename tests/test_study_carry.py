@@ -92,7 +92,7 @@ def test_robot_segmenters_travel_as_float16_copies(carry, tmp_path):
     torch.save(make_checkpoint(model.state_dict(), arch="Unet", encoder="resnet18", classes=CLASS_NAMES,
                                scale=32, crop=32, output_stride=32), cell)
     pack = tmp_path / "pack"
-    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS), ["sweep/cells/*/wastegan/*/seed_*/best.pt"])
+    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS), ["sweep/cells/*/wastegan/*/seed_*/best.pt"], max_mb=500)
     packed = pack / cell.relative_to(work)
     assert packed.stat().st_size < 0.6 * cell.stat().st_size
     assert torch.load(packed, weights_only=True)["weights_dtype"] == "float16"
@@ -121,7 +121,7 @@ def test_a_lasting_work_folder_gets_the_float16_checkpoints_a_restored_one_has(c
     feature_net = cells[0].read_bytes()
     globs = ["sweep/cells/*/real/ratio_0/seed_*/best.pt"]
     pack = tmp_path / "pack"
-    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS), globs)
+    carry.save(work, pack, list(carry.DEFAULT_WEIGHTS), globs, max_mb=500)  # full-size networks
     carry.halve(work, globs, list(carry.DEFAULT_WEIGHTS))
     assert cells[0].read_bytes() == feature_net  # carried whole, so kept whole
     assert cells[1].read_bytes() == (pack / cells[1].relative_to(work)).read_bytes()
@@ -182,3 +182,16 @@ def test_allow_drift_accepts_other_bytes_once_recorded_but_never_missing_frames(
     drift = records[0]["splits"]["data/plant/train"]
     assert drift["expected"] == json.loads((pack / carry.MANIFEST).read_text())["data/plant/train"]
     assert drift["rendered"] == carry.data_manifest(fresh)["data/plant/train"] != drift["expected"]
+
+
+def test_save_refuses_a_pack_too_big_for_the_tree_and_trim_needs_the_record(carry, tmp_path):
+    work = make_work(tmp_path)
+    (work / "gan/wastegan/sampler.pt").write_bytes(bytes(3_000_000))
+    pack = tmp_path / "pack"
+    with pytest.raises(ValueError, match="about 3 MB, over --max-mb 2"):
+        carry.save(work, pack, [], max_mb=2)
+    assert not pack.exists() and not pack.with_name("pack.partial").exists()
+    assert carry.main(["save", "--work", str(work), "--pack", str(pack), "--max-mb", "2"]) == 2
+    carry.save(work, pack, [])
+    with pytest.raises(ValueError, match="no bulk_record.json"):
+        carry.trim(pack)

@@ -245,6 +245,7 @@ def test_paper_table_lists_every_measured_figure_with_its_verdict(tmp_path, coll
              "paper_only_runs": 10, "scale": "quick",
              "tuning": {"fpr_limit": 0.1, "seed": 1000, "trials": 2, "runs_per_trial": 4, "paper_only_runs": 2}}
     (work / "study.json").write_text(json.dumps(study))
+    (work / "data").mkdir()  # nothing rendered: the bulk record counts no frames
     selection = {**seeded_selection(), "rule": "by validation mIoU"}
     selection["roles"]["wastegan"].update(source="wastegan", ratio=1.0, val_miou_mean=0.5)
     (work / "selection.json").write_text(json.dumps(selection))
@@ -348,7 +349,8 @@ def test_gan_section_shows_the_pairs_used_their_weights_curves_and_pair_consiste
         "kid": 0.03, "kid_std": 0.01, "pair_consistency": {"pair_consistency_miou": 0.22, "real_patch_miou": 0.57},
         "features": {"network": "encoder"}, "scale": 16, "crop": 16, "n_subsets": 10, "subset_size": 3,
         "definition": "KID"}))
-    section = collect.gan_section(work, {"gans": ["semanticgan"]}, {}, figures)
+    study = {"gans": ["semanticgan"]}
+    section = collect.gan_section(work, study, {}, figures, collect.bulk_record(work, study))
     row = section["rows"][0]
     assert (row["pair_consistency"], row["real_patch_miou"], row["pairs_generator"]) == (0.22, 0.57, "raw")
     assert row["sample_grid_step"] == 40 and row["training_curves"] == "figures/gan_semanticgan_training.png"
@@ -356,3 +358,44 @@ def test_gan_section_shows_the_pairs_used_their_weights_curves_and_pair_consiste
     zoom = 1024 // (3 * 16)
     assert grid.shape == (2 * 16 * zoom, 3 * 16 * zoom, 3)  # three pairs in a row, each image above its mask
     assert (figures / "gan_semanticgan_training.png").is_file()
+
+
+def test_a_trimmed_pack_gives_the_same_report_without_frames_sets_or_weights(tmp_path, collect):
+    """Once the report has run on a WORK with its bulk, the record it keeps (bulk_record.json, the pair grids)
+    lets `carry.py trim` remove the frames, synthetic sets, weights and trial folders and the report come out
+    the same; a WORK with neither bulk nor record is refused by name."""
+    from conftest import make_toy_dataset
+
+    carry = load_study_script("carry")
+    work = tmp_path / "work"
+    make_toy_dataset(work / "data" / "plant", splits=(("train", 3), ("val", 1), ("test", 2)), size=(16, 16))
+    make_toy_dataset(work / "synthetic" / "wastegan", splits=(("train", 4),), seed=1, size=(16, 16))
+    study = {"command": "WORK=work reproduce.sh", "synthetic_pairs": 4, "gans": ["wastegan"], "ratios": [0.0],
+             "seeds": [0], "seg_scale": 16, "crop": 16, "gan_steps": 2, "gan_batch": 2, "frames": {"plant_train": 3},
+             "seg_preset": "tiny", "seg_epochs": 1, "trial_runs": 2, "paper_only_runs": 1, "scale": "quick"}
+    (work / "study.json").write_text(json.dumps(study))
+    (work / "timings.jsonl").write_text('{"stage": "render", "seconds": 1.0, "finished": "2026-01-01T00:00:00+00:00"}\n')
+    (work / "gan" / "wastegan").mkdir(parents=True)
+    (work / "gan" / "wastegan" / "sampler.pt").write_bytes(b"weights")
+    (work / "trials" / "trials" / "run_0").mkdir(parents=True)
+    (work / "trials" / "trials" / "run_0" / "record.json").write_text("{}")
+    first = collect.report(work, tmp_path / "docs_full")
+    assert first["data"]["frames"]["plant train"] == 3 and "wastegan" in first["data"]["class_frequencies"]
+
+    pack = tmp_path / "pack"
+    carry.save(work, pack, [])
+    carry.trim(pack)
+    left = {str(p.relative_to(pack)) for p in pack.rglob("*") if p.is_file()}
+    assert not any(name.startswith(("data/", "synthetic/", "trials/trials")) or name.endswith(".pt")
+                   for name in left)
+    assert "bulk_figures/gan_wastegan_pairs.png" in left
+    again = collect.report(pack, tmp_path / "docs_trimmed")
+    full = (tmp_path / "docs_full" / "RESULTS.md").read_text().replace(str(work), "W")
+    assert (tmp_path / "docs_trimmed" / "RESULTS.md").read_text().replace(str(pack), "W") == full
+    assert again["data"] == first["data"]
+    assert (tmp_path / "docs_trimmed" / "figures" / "gan_wastegan_pairs.png").read_bytes() == \
+        (tmp_path / "docs_full" / "figures" / "gan_wastegan_pairs.png").read_bytes()
+
+    (pack / collect.BULK_RECORD).unlink()
+    with pytest.raises(SystemExit, match="neither data/ nor bulk_record.json"):
+        collect.report(pack, tmp_path / "docs_none")

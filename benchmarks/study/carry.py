@@ -5,6 +5,7 @@ unpack it into a fresh WORK, and check that the re-rendered data are the ones th
     python benchmarks/study/carry.py restore --pack PACK --work WORK
     python benchmarks/study/carry.py verify  --work WORK [--not-rendered SPLIT ...]   # reproduce.sh: after the data
     python benchmarks/study/carry.py halve   --work WORK --half-weights GLOB ... [--weights GLOB ...]
+    python benchmarks/study/carry.py trim    --pack PACK      # once the results are written: the record only
 
 A pack is a folder (small enough to commit) holding:
 
@@ -26,6 +27,12 @@ its training state, so save when no GAN is halfway (or pass ``--weights 'gan/NAM
 (except those matching ``--weights``, which a pack carries whole) are replaced by their float16 copies. Run
 it before robot trials in a WORK that was not restored, so their results (whose records name each
 segmenter's checkpoint by content) stay valid when the run moves on from its pack.
+
+A pack that goes into the repository's tree must stay small: ``save`` refuses one over ``--max-mb`` (50 MB
+by default). Once a study's results are written (docs/RESULTS.md), ``trim`` cuts its pack down to the record
+``collect_results.py report`` reads (``RECORD_KEEPS``: the JSON/JSONL/YAML/Markdown records, the report's
+figures), removing every weight file and the per-trial folders, so the report is still collected from what
+stays and the tree holds no run outputs.
 
 ``restore`` copies the pack into WORK, which must be the run's own WORK path (its records name the data by
 it), without overwriting anything there; then the plain
@@ -52,6 +59,12 @@ from wastegan.hashing import file_sha256
 SMALL_SUFFIXES = (".json", ".jsonl", ".yaml", ".md", ".png", ".csv")
 SKIP_FOLDERS = ("data", "synthetic")          # re-made: rendered frames, generated pairs
 DEFAULT_WEIGHTS = ("sweep/cells/*/real/ratio_0/seed_0/best.pt",)
+MAX_PACK_MB = 50.0
+# What a trimmed pack keeps: the files `collect_results.py report` reads once the run's bulk_record.json is
+# written (tests/test_study_collect.py checks that a trimmed work folder gives the same report)
+RECORD_KEEPS = ("*.json", "*.jsonl", "*.yaml", "*.md", "*.csv", "bulk_figures/*.png", "gan/*/training.png",
+                "gan/*/samples/step_*.png", "trials*/bars.png")
+RECORD_DROPS = ("trials*/trials",)  # one folder per robot trial; its rows are in results.jsonl
 MANIFEST = "data_manifest.json"
 DRIFT_LOG = "data_drift.jsonl"  # renders accepted by verify --allow-drift
 
@@ -104,7 +117,8 @@ def halve(work: Path, half_weights: Sequence[str], weights: Sequence[str]) -> No
     print(f"stored {replaced} checkpoints as float16 in {work} ({kept} were already, {len(whole)} kept whole)")
 
 
-def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str] = ()) -> None:
+def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str] = (),
+         max_mb: float = MAX_PACK_MB) -> None:
     if not (work / "timings.jsonl").is_file():
         raise ValueError(f"--work {work}: no timings.jsonl, not a study work folder")
     manifest = data_manifest(work)
@@ -114,13 +128,18 @@ def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str]
     if (work / MANIFEST).is_file():
         carried = json.loads((work / MANIFEST).read_text())
         manifest = {**{split: v for split, v in carried.items() if split not in manifest}, **manifest}
+    files = files_to_pack(work, weights)
+    halves = half_weight_files(work, half_weights, set(files))
+    # a float16 copy holds about half the bytes of its float32 checkpoint
+    planned = (sum(f.stat().st_size for f in files) + sum(f.stat().st_size for f in halves) / 2) / 1e6
+    if planned > max_mb:
+        raise ValueError(f"--pack {pack}: the pack would hold about {planned:.0f} MB, over --max-mb {max_mb:g}; "
+                         "carry fewer weights (--weights / --half-weights) or keep the run's bulk outside the tree")
     staging = pack.with_name(pack.name + ".partial")
     if staging.exists():
         shutil.rmtree(staging)
-    files = files_to_pack(work, weights)
     for f in files:
         copy_file(f, staging / f.relative_to(work))
-    halves = half_weight_files(work, half_weights, set(files))
     if halves:
         from wastegan.seg.infer import write_half_precision_checkpoint
 
@@ -135,6 +154,34 @@ def save(work: Path, pack: Path, weights: list[str], half_weights: Sequence[str]
     size = sum(f.stat().st_size for f in pack.rglob("*") if f.is_file())
     print(f"packed {len(files)} files and the data manifest of {len(manifest)} splits, {size / 1e6:.1f} MB, "
           f"into {pack}")
+
+
+def record_files(pack: Path) -> set[Path]:
+    """The files of ``pack`` that a trimmed pack keeps (``RECORD_KEEPS`` outside ``RECORD_DROPS``)."""
+    dropped = [folder for pattern in RECORD_DROPS for folder in pack.glob(pattern)]
+    kept: set[Path] = set()
+    for pattern in RECORD_KEEPS:  # a bare name pattern matches at any depth, a path pattern from the top
+        kept |= {p for p in (pack.glob(pattern) if "/" in pattern else pack.rglob(pattern)) if p.is_file()}
+    return {p for p in kept if not any(folder in p.parents for folder in dropped)}
+
+
+def trim(pack: Path) -> None:
+    if not (pack / MANIFEST).is_file():
+        raise ValueError(f"--pack {pack}: no {MANIFEST}, not a pack written by `carry.py save`")
+    if not (pack / "bulk_record.json").is_file():
+        raise ValueError(f"--pack {pack}: no bulk_record.json; run `collect_results.py report` on the run's WORK "
+                         "(with its data) first, so the report can be collected again without the bulk")
+    keep = record_files(pack)
+    removed = [p for p in pack.rglob("*") if p.is_file() and p not in keep]
+    freed = sum(p.stat().st_size for p in removed)
+    for p in removed:
+        p.unlink()
+    for folder in sorted((p for p in pack.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    left = sum(p.stat().st_size for p in keep)
+    print(f"trimmed {pack}: removed {len(removed)} files ({freed / 1e6:.1f} MB), kept {len(keep)} "
+          f"({left / 1e6:.1f} MB)")
 
 
 def packed_work(pack: Path) -> str | None:
@@ -229,6 +276,10 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"glob under WORK of weights to carry (repeatable; default {DEFAULT_WEIGHTS[0]})")
     p.add_argument("--half-weights", action="append", default=[],
                    help="glob under WORK of segmenter checkpoints to carry as float16 copies (repeatable)")
+    p.add_argument("--max-mb", type=float, default=MAX_PACK_MB,
+                   help=f"refuse a pack larger than this (default {MAX_PACK_MB:g} MB: it goes into the tree)")
+    p = commands.add_parser("trim", help="cut a pack down to the record the report reads (results written)")
+    p.add_argument("--pack", type=Path, required=True)
     p = commands.add_parser("restore", help="unpack a pack into WORK")
     p.add_argument("--pack", type=Path, required=True)
     p.add_argument("--work", type=Path, required=True)
@@ -246,7 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "save":
-            save(args.work, args.pack, args.weights or list(DEFAULT_WEIGHTS), args.half_weights)
+            save(args.work, args.pack, args.weights or list(DEFAULT_WEIGHTS), args.half_weights, args.max_mb)
+        elif args.command == "trim":
+            trim(args.pack)
         elif args.command == "restore":
             restore(args.pack, args.work)
         elif args.command == "halve":

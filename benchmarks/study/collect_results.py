@@ -251,7 +251,25 @@ def copy_figure(src: Path, figures: Path, name: str) -> str | None:
     return f"figures/{name}"
 
 
-def data_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
+BULK_RECORD = "bulk_record.json"   # what the report measures on WORK's bulk folders, kept for when they are gone
+BULK_FIGURES = "bulk_figures"      # the pair grids drawn from the synthetic sets, kept beside it
+BULK_FOLDERS = ("data", "synthetic")
+
+
+def bulk_record(work: Path, study: dict) -> dict[str, Any]:
+    """What the report reads from WORK's bulk folders (the rendered frames and the synthetic sets): frame
+    counts, class frequencies, each set's generator and a grid of its first pairs, and the drift check.
+
+    Measured and written to WORK/bulk_record.json (grids under WORK/bulk_figures/) whenever the bulk is
+    there, so a run whose bulk is gone (carried, or trimmed once its results are written) is collected
+    again from the record; without the bulk, the recorded measurement is read."""
+    path = work / BULK_RECORD
+    if not any((work / folder).is_dir() for folder in BULK_FOLDERS):
+        record = read_json(path)
+        if record is None:
+            raise SystemExit(f"error: {work} holds neither data/ nor {BULK_RECORD}: the report needs the "
+                             "rendered frames or their record")
+        return record
     plant, lab = work / "data" / "plant", work / "data" / "lab"
     counts = {}
     for label, root, split in (("plant train", plant, "train"), ("plant val", plant, "val"),
@@ -264,19 +282,28 @@ def data_section(work: Path, study: dict, figures: Path) -> dict[str, Any]:
     for label, root, split in (("plant train (real)", plant, "train"), ("plant test", plant, "test"),
                                ("lab test", lab, "test")):
         if counts[label.split(" (")[0]]:
-            series[label] = class_frequencies(root, (split,))
+            series[label] = class_frequencies(root, (split,))["frequencies"]
+    pairs = {}
     for gan in study["gans"]:
         root = work / "synthetic" / gan
         if (root / "train").is_dir():
-            series[gan] = class_frequencies(root, ("train",))
+            series[gan] = class_frequencies(root, ("train",))["frequencies"]
+        grid = pairs_grid(root, work / BULK_FIGURES, f"gan_{gan}_pairs.png")
+        pairs[gan] = {"generator": pairs_generator(root), "grid": grid and f"{BULK_FIGURES}/{grid}"}
+    record = {"frames": counts, "class_frequencies": series, "pairs": pairs, "drift": drift_section(work)}
+    write_json(path, record)
+    return record
+
+
+def data_section(record: dict, figures: Path) -> dict[str, Any]:
+    series = record["class_frequencies"]
     figure = None
     if series:
         figures.mkdir(parents=True, exist_ok=True)
-        plot_class_frequencies(series, figures / "class_frequencies.png",
+        plot_class_frequencies({k: {"frequencies": v} for k, v in series.items()}, figures / "class_frequencies.png",
                                title="class pixel frequency: real splits vs each synthetic set")
         figure = "figures/class_frequencies.png"
-    return {"frames": counts, "class_frequencies": {k: v["frequencies"] for k, v in series.items()},
-            "figure": figure, "drift": drift_section(work)}
+    return {"frames": record["frames"], "class_frequencies": series, "figure": figure, "drift": record["drift"]}
 
 
 def drift_section(work: Path) -> dict[str, Any] | None:
@@ -300,7 +327,7 @@ def drift_section(work: Path) -> dict[str, Any] | None:
 
 def pairs_grid(synthetic: Path, figures: Path, name: str, n: int = 16) -> str | None:
     """A grid of the first ``n`` pairs of a synthetic set, the pairs the segmenters trained on (images above
-    their masks), as figures/name; None when the set is absent."""
+    their masks), written as figures/name; returns name, or None when the set is absent."""
     from wastegan.gan.sampling import sample_grid
 
     try:
@@ -312,10 +339,11 @@ def pairs_grid(synthetic: Path, figures: Path, name: str, n: int = 16) -> str | 
     grid = sample_grid(images, masks)
     zoom = max(1, 1024 // grid.shape[1])  # small patches (64² at the cpu scale) shown at a readable size
     write_png(figures / name, grid.repeat(zoom, axis=0).repeat(zoom, axis=1))
-    return f"figures/{name}"
+    return name
 
 
-def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path) -> dict[str, Any]:
+def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path,
+                record: dict) -> dict[str, Any]:
     rows = []
     reference = read_json(work / "quality" / "real_train.json")
     for gan in study["gans"]:
@@ -324,6 +352,7 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
         quality = read_json(work / "quality" / f"{gan}.json") or {}
         consistency = quality.get("pair_consistency") or {}
         grids = sorted((run / "samples").glob("step_*.png"))
+        pairs = record["pairs"].get(gan) or {}
         rows.append({
             "gan": gan, "steps": summary.get("steps"), "seconds_per_step": summary.get("seconds_per_step"),
             # the run's own clock, kept in its checkpoint: it counts the steps of an interrupted invocation,
@@ -336,8 +365,8 @@ def gan_section(work: Path, study: dict, times: dict[str, float], figures: Path)
             "sample_grid_step": int(grids[-1].stem.split("_")[1]) if grids else None,
             "pair_consistency": consistency.get("pair_consistency_miou"),
             "real_patch_miou": consistency.get("real_patch_miou"),
-            "pairs_grid": pairs_grid(work / "synthetic" / gan, figures, f"gan_{gan}_pairs.png"),
-            "pairs_generator": pairs_generator(work / "synthetic" / gan),
+            "pairs_grid": pairs.get("grid") and copy_figure(work / pairs["grid"], figures, f"gan_{gan}_pairs.png"),
+            "pairs_generator": pairs.get("generator"),
             "training_curves": copy_figure(run / "training.png", figures, f"gan_{gan}_training.png"),
         })
     features = None
@@ -991,8 +1020,9 @@ def report(work: Path, docs: Path) -> dict[str, Any]:
     study = json.loads((work / "study.json").read_text())
     figures = docs / "figures"
     times = timings(work)
-    data = data_section(work, study, figures)
-    gans = gan_section(work, study, times, figures)
+    record = bulk_record(work, study)
+    data = data_section(record, figures)
+    gans = gan_section(work, study, times, figures, record)
     selection = read_json(work / "selection.json")
     seg = segmentation_section(work, study, figures, selection)
     trials = read_json(work / "trials" / "summary.json")
