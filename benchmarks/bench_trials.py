@@ -76,7 +76,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the figures here too")
     args = parser.parse_args()
 
-    runner = CellTrialRunner(segmenter=args.segmenter)
+    runner = CellTrialRunner.of(args.segmenter)
     print("sorting-trial throughput (numbers depend on machine load)")
     with tempfile.TemporaryDirectory() as tmp_dir:
         tmp = Path(tmp_dir)

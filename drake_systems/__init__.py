@@ -18,6 +18,11 @@ _LAZY = {
     "TrialRecord": "drake_systems.cell",
     "add_application": "drake_systems.cell",
     "build_sorting_cell": "drake_systems.cell",
+    "run_trial": "drake_systems.cell",
+    "Scenario": "drake_systems.scenario",
+    "SegmenterChoice": "drake_systems.scenario",
+    "register_segmenter": "drake_systems.scenario",
+    "SegmenterSystem": "drake_systems.perception",
     "SortingStation": "drake_systems.station",
     "build_station": "drake_systems.station",
 }

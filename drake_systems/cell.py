@@ -77,25 +77,24 @@ import dataclasses
 import logging
 import os
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydrake.systems.framework import System
 
 from drake_systems.cell_config import PlaceBinConfig, SortingCellConfig, sample_trial_scene
-from drake_systems.failures import UNCLASSIFIED, Failure, describe
+from drake_systems.judge import contaminant_index
 from drake_systems.planner import PickPlacePlanner
 from drake_systems.record import TrialRecord
+from drake_systems.scenario import Scenario, SegmenterChoice
 from drake_systems.station import SortingStation, robot_base_pose
-from wastegan.classes import BACKGROUND, CLASS_NAMES
 
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "APPLICATION_SYSTEMS", "WIRING", "Observation", "PlaceBinConfig", "SortingCell", "SortingCellConfig",
-    "SortingTrial", "TrialArtifacts", "TrialRecord", "add_application", "build_sorting_cell", "connect_by_name",
-    "load_segmenter",
+    "APPLICATION_SYSTEMS", "WIRING", "Observation", "PlaceBinConfig", "Scenario", "SegmenterChoice", "SortingCell",
+    "SortingCellConfig", "SortingTrial", "TrialArtifacts", "TrialRecord", "add_application", "build_sorting_cell",
+    "connect_by_name", "export_station_ports", "run_trial", "segmenter_maker",
 ]
 
 APPLICATION_SYSTEMS = ("segmenter", "grasp_selector", "suction", "planner")
@@ -133,6 +132,9 @@ class Observation:
     initial_positions: list[np.ndarray]  # p_W of every scene object (spec order)
     settled: Any = None  # the SettleResult that led here (None: not settled by ``settle``)
     paper_share: float | None = None  # share of the pixels inside the bin that see paper (scene.bin_paper_share)
+    predicted: np.ndarray | None = None  # (H, W) uint8 labels the segmenter gave on this view (None: not run here)
+    grasp_result: Any = None  # the grasp selector's GraspResult on this view, handed to the planner
+    perceive_s: float | None = None  # wall time of segmentation + grasp selection here (None: not run here)
 
 
 @dataclasses.dataclass
@@ -199,30 +201,38 @@ def connect_by_name(builder, systems: dict[str, System], wiring=WIRING) -> list[
     return made
 
 
-def segmenter_system(segmenter, station: SortingStation) -> System:
-    """The default segmenter system for ``segmenter`` ("oracle" or a loaded Segmenter)."""
-    from drake_systems.perception import OracleSegmenterSystem, SegmenterSystem
+def segmenter_maker(segmenter) -> tuple[Any, str]:
+    """(``make(station) -> System``, name) for the cell's segmenter: a ``SegmenterChoice`` (the Scenario's),
+    a command line's text (``oracle`` or a checkpoint path: ``SegmenterChoice.parse``), a loaded
+    ``wastegan.seg.Segmenter`` (anything with ``predict``), or a callable ``make(station)`` already."""
+    from drake_systems.perception import LearnedSegmenterSystem
 
-    width, height = station.spec.camera.width, station.spec.camera.height
-    if isinstance(segmenter, str) and segmenter == "oracle":
-        return OracleSegmenterSystem(station.labels_to_classes, width, height)
-    return SegmenterSystem(segmenter, width, height)
+    if isinstance(segmenter, (str, os.PathLike)):
+        segmenter = SegmenterChoice.parse(segmenter)
+    if isinstance(segmenter, SegmenterChoice):
+        return segmenter.make, segmenter.label
+    if hasattr(segmenter, "predict"):
+        name = str(getattr(segmenter, "path", None) or type(segmenter).__name__)
+        return (lambda st: LearnedSegmenterSystem(segmenter, st.spec.camera.width, st.spec.camera.height)), name
+    if callable(segmenter):
+        return segmenter, getattr(segmenter, "__name__", type(segmenter).__name__)
+    raise ValueError(f"segmenter must be a SegmenterChoice, 'oracle', a checkpoint path, a Segmenter or a "
+                     f"callable make(station), got {type(segmenter).__name__}")
 
 
-def resolve_grasp_params(grasp_params, segmenter, config: SortingCellConfig | None = None):
-    """``grasp_params`` with what they leave to the cell filled in: the cup radius (None: ``config``'s
-    ``suction.radius``, the cup's one owner) and the region threshold for ``segmenter`` (an explicit
-    ``region_threshold`` stays; None takes the checkpoint's stored operating point, fitted on its validation
-    frames; a learned segmenter without one, a checkpoint made before operating points, falls back to
-    ``GraspParams.threshold``, with a log line saying so; the ground truth needs none: it scores 1)."""
-    if grasp_params.cup_radius_m is None and config is not None:
-        grasp_params = grasp_params.replace(cup_radius_m=config.suction.radius)
-    if grasp_params.region_threshold is not None or not hasattr(segmenter, "predict"):
+def resolve_grasp_params(grasp_params, segmenter_system):
+    """``grasp_params`` with the region threshold for the segmenter filled in: an explicit
+    ``region_threshold`` stays; None takes the segmenter system's stored operating point (a checkpoint's,
+    fitted on its validation frames); a learned segmenter without one, a checkpoint made before operating
+    points, falls back to ``GraspParams.threshold``, with a log line saying so; the ground truth needs none
+    (it scores 1)."""
+    if grasp_params.region_threshold is not None or getattr(segmenter_system, "is_oracle", False):
         return grasp_params
-    operating_point = getattr(segmenter, "operating_point", None)
+    operating_point = getattr(segmenter_system, "operating_point", None)
     if not operating_point:
         log.warning("segmenter %s has no stored operating point: region threshold = GraspParams.threshold %.2f "
-                    "(retrain it, or set region_threshold)", getattr(segmenter, "path", "?"), grasp_params.threshold)
+                    "(retrain it, or set region_threshold)", getattr(segmenter_system, "source", None)
+                    or type(segmenter_system).__name__, grasp_params.threshold)
         return grasp_params.replace(region_threshold=grasp_params.threshold)
     return grasp_params.with_operating_point(operating_point)
 
@@ -230,32 +240,39 @@ def resolve_grasp_params(grasp_params, segmenter, config: SortingCellConfig | No
 def add_application(builder, station: SortingStation, *, segmenter="oracle", grasp_params=None, ik=None,
                     systems: dict[str, Any] | None = None) -> dict[str, System]:
     """Add the segmenter, grasp selector, suction and planner systems to ``builder`` (which holds
-    ``station``) and wire them to it by name (``WIRING``). ``segmenter`` is "oracle" or a loaded
-    Segmenter; ``grasp_params`` default to ``station.config.default_grasp_params()``; ``ik`` is the
-    planner's ToolIk (built for the station when None); ``systems`` substitutes any of them (the
-    module docstring). Returns {name: system}; each is named after its role."""
+    ``station``) and wire them to it by name (``WIRING``). ``segmenter`` is anything ``segmenter_maker``
+    takes (a ``SegmenterChoice``, ``"oracle"``, a checkpoint path, a loaded Segmenter); ``grasp_params``
+    default to ``GraspParams()``, their region threshold resolved for the segmenter
+    (``resolve_grasp_params``); the cup radius is the station's (``suction.radius``); ``ik`` is the
+    planner's ToolIk (built for the station when None); ``systems`` substitutes any of them (the module
+    docstring). Returns {name: system}; each is named after its role."""
     from drake_systems.ik import ToolIk
     from drake_systems.perception import GraspSelectorSystem
     from drake_systems.suction import SuctionSystem
+    from wastegan.grasp import GraspParams
 
     config = station.config
-    grasp_params = resolve_grasp_params(grasp_params if grasp_params is not None else config.default_grasp_params(),
-                                        segmenter, config)
     overrides = dict(systems or {})
     unknown = sorted(set(overrides) - set(APPLICATION_SYSTEMS))
     if unknown:
         raise ValueError(f"systems: unknown name(s) {', '.join(unknown)}; "
                          f"expected some of {', '.join(APPLICATION_SYSTEMS)}")
+    make_segmenter, _ = segmenter_maker(segmenter)
+    resolved: dict[str, Any] = {}
+
+    def params() -> Any:  # resolved once the segmenter system exists (its operating point)
+        return resolved["grasp"]
 
     def planner(st: SortingStation) -> System:
         tool_ik = ik if ik is not None else ToolIk(st.X_WBase, st.environment_boxes(), config.suction, config.ik)
-        return PickPlacePlanner(tool_ik, st.place_target(), config.planner, grasp_params,
+        return PickPlacePlanner(tool_ik, st.place_target(), config.planner, params(),
                                 seal_threshold=config.suction.seal_threshold, start_time=st.spec.settle.max_time)
 
     defaults = {
-        "segmenter": lambda st: segmenter_system(segmenter, st),
-        "grasp_selector": lambda st: GraspSelectorSystem(st.spec.camera, grasp_params, seal=config.seal_model(),
-                                                         workspace=st.pick_workspace(grasp_params)),
+        "segmenter": make_segmenter,
+        "grasp_selector": lambda st: GraspSelectorSystem(st.spec.camera, params(), seal=config.seal_model(),
+                                                         workspace=st.pick_workspace(params()),
+                                                         cup_radius_m=config.suction.radius),
         "suction": lambda st: SuctionSystem(st.plant, st.cup, robot_models=[st.ur5.model]),
         "planner": planner,
     }
@@ -268,6 +285,9 @@ def add_application(builder, station: SortingStation, *, segmenter="oracle", gra
                              f"got {type(system).__name__}")
         system.set_name(name)
         added[name] = builder.AddSystem(system)
+        if name == "segmenter":
+            resolved["grasp"] = resolve_grasp_params(grasp_params if grasp_params is not None else GraspParams(),
+                                                     system)
     connect_by_name(builder, {"station": station, **added})
     return added
 
@@ -279,8 +299,9 @@ class SortingTrial:
     ``build_station`` + ``add_application`` and systems of one's own). ``segmenter_name`` names the
     segmenter in the record."""
 
-    def __init__(self, station: SortingStation, planner, segmenter_name: str):
+    def __init__(self, station: SortingStation, planner, segmenter_name: str, systems: dict[str, Any] | None = None):
         self.station, self.planner, self.segmenter_name = station, planner, segmenter_name
+        self.systems = dict(systems or {})  # the application systems by name (observe uses the perception ones)
         self.config, self.spec = station.config, station.spec
         self.plant, self.scene = station.plant, station.scene
 
@@ -311,18 +332,31 @@ class SortingTrial:
         return dataclasses.replace(result, time=spent, retries=retries)
 
     def observe(self, simulator, settled=None) -> Observation:
-        """Step 2: record the ground truth of the view the planner is about to get (arm parked) and
-        start the attempt now."""
+        """Step 2: the view the planner gets (arm parked) and its ground truth, and the attempt starts now.
+
+        With the application's ``grasp_selector`` (and ``segmenter``) known, the view is segmented and its
+        grasp chosen here, once, in this context, and the planner is handed that result: the camera renders
+        the view once for both the record and the robot."""
         from drake_systems.scene import bin_paper_share, labels_to_instances
 
         context = simulator.get_mutable_context()
         rgb, depth, label = self.station.render(context, sensor_depth=False)
         instances = labels_to_instances(label, self.scene) - 1
+        predicted = grasp_result = perceive_s = None
+        selector = self.systems.get("grasp_selector")
+        if selector is not None and selector.HasOutputPort("grasp"):
+            start = time.perf_counter()
+            grasp_result = selector.GetOutputPort("grasp").Eval(selector.GetMyContextFromRoot(context))
+            perceive_s = time.perf_counter() - start
+            segmenter = self.systems.get("segmenter")
+            if segmenter is not None and segmenter.HasOutputPort("labels"):  # computed already: the selector read it
+                predicted = segmenter.GetOutputPort("labels").Eval(segmenter.GetMyContextFromRoot(context))
         observation = Observation(time=context.get_time(), rgb=rgb, gt_classes=self.station.labels_to_classes(label),
                                   gt_instances=instances, initial_positions=self.station.body_positions(context),
-                                  settled=settled, paper_share=bin_paper_share(self.spec, depth, instances))
+                                  settled=settled, paper_share=bin_paper_share(self.spec, depth, instances),
+                                  predicted=predicted, grasp_result=grasp_result, perceive_s=perceive_s)
         planner, planner_context = self._planner(context)
-        planner.set_start_time(planner_context, observation.time)
+        planner.set_start_time(planner_context, observation.time, grasp_result, perceive_s)
         return observation
 
     def finished(self, context, observation: Observation) -> bool:
@@ -335,7 +369,7 @@ class SortingTrial:
         ``rest_max_time``: a released object is judged where it lands, not in flight."""
         from drake_systems.scene import settle
 
-        contaminant = _contaminant_index(self.spec)
+        contaminant = contaminant_index(self.spec)
         if contaminant is None:
             return
         rest = dataclasses.replace(self.spec.settle, max_time=self.config.rest_max_time,
@@ -361,132 +395,47 @@ class SortingTrial:
             self.wait_for_rest(simulator)
         return np.asarray(trace_t), np.asarray(trace_q).reshape(-1, 6)
 
-    def _what_is_at(self, grasp, grasp_object: int | None) -> str:
-        """What a grasp point lies on, from the ground truth: an object (paper or another one) by its
-        instance at the pixel, else the static cell by where the 3-D point is (bin floor, wall, outside)."""
-        if grasp_object is not None:
-            class_id = self.spec.objects[grasp_object].class_id
-            what = "paper" if class_id == BACKGROUND else f"another object ({CLASS_NAMES[class_id]})"
-            return f"{what}, object {grasp_object}"
-        if grasp.point_W is None:
-            return "no object (no 3-D point to say which part of the cell)"
-        surface = self.spec.surface
-        x, y, z = (float(c) for c in grasp.point_W)
-        offset = np.abs(np.array([x, y]) - np.asarray(surface.work_center, float))
-        half = np.asarray(surface.work_size, float) / 2.0
-        inside = bool((offset < half).all())
-        within_walls = surface.wall_height > 0 and bool((offset < half + surface.wall_thickness + 0.01).all())
-        where = f"at {x:.3f}, {y:.3f}, {z:.3f} m"
-        if inside and z < surface.height + 0.01:
-            return f"the bin floor ({where})"
-        if inside or within_walls:
-            return f"a bin wall ({where})"
-        return f"the table or cell outside the bin ({where})"
-
     def judge(self, simulator, observation: Observation, seed: int | None = None,
-              contaminant_class: int | None = None, paper_only: bool | None = None) -> TrialRecord:
-        """Step 4: the TrialRecord of the attempt in the simulator's current state (timings: what the
-        planner measured and the simulated times; ``run_trial`` adds the wall times)."""
+              contaminant_class: int | None = None, paper_only: bool | None = None,
+              wall: dict[str, float] | None = None) -> TrialRecord:
+        """Step 4: the TrialRecord of the attempt in the simulator's current state
+        (``drake_systems.judge.judge_trial`` over what this reads from it). ``wall``: the caller's wall
+        times (build, settle, execute_and_perceive, total; ``run_trial`` gives them)."""
+        from drake_systems.judge import TrialEnd, judge_trial
+
         context = simulator.get_context()
-        spec, scene = self.spec, self.scene
         memory = self.status(context)
         final = self.station.body_positions(context)
-        initial = observation.initial_positions
-        objects = [{"index": i, "class_id": o.class_id, "class_name": CLASS_NAMES[o.class_id], "mesh_seed": o.mesh_seed,
-                    "initial_position": initial[i].round(4).tolist(), "final_position": final[i].round(4).tolist(),
-                    "in_place_bin": self.station.in_place_bin(final[i])}
-                   for i, o in enumerate(spec.objects)]
-        contaminant = _contaminant_index(spec)
-        grasp = memory.grasp
-        grasp_object = None
-        if grasp is not None:
-            u, v = grasp.pixel
-            index = int(observation.gt_instances[v, u])
-            grasp_object = index if index >= 0 else None
-        target_class = None if contaminant is None else spec.objects[contaminant].class_id
-        recognized = bool(grasp is not None and contaminant is not None and grasp_object == contaminant
-                          and grasp.class_id == target_class)
-        success = bool(contaminant is not None and objects[contaminant]["in_place_bin"])
-        body_to_object = {int(b.index()): i for i, b in enumerate(scene.bodies)}
-        held = body_to_object.get(int(memory.held_body)) if memory.held_body >= 0 else None
-        phase = getattr(memory.phase, "value", memory.phase)
-        failure = getattr(memory, "failure", None)
-        category = failure.value if failure is not None else (UNCLASSIFIED if memory.reason else None)
-        detail = getattr(memory, "detail", None) if failure is not None else memory.reason
-        if contaminant is None and grasp is None:
-            category = detail = None  # paper only and nothing picked: the right outcome
-        elif contaminant is None:
-            # a pick on a paper-only scene is a false positive whatever became of it afterwards
-            what = f"object {held} lifted" if held is not None else "nothing lifted" + (
-                f" ({category}: {detail})" if category else "")
-            category, detail = Failure.FALSE_POSITIVE.value, (
-                f"grasp at pixel {tuple(int(x) for x in grasp.pixel)} predicted {CLASS_NAMES[int(grasp.class_id)]} "
-                f"on {'object ' + str(grasp_object) if grasp_object is not None else 'no object'}; {what}")
-        elif success:
-            category = detail = None
-        elif grasp is not None and grasp_object != contaminant:
-            # perception chose a point off the contaminant: whatever planning or suction made of it, the
-            # attempt was lost at perception (the planner's or cup's own verdict stays in the detail)
-            after = f"; then {category}: {detail}" if category else ""
-            category, detail = Failure.GRASP_OFF_TARGET.value, (
-                f"grasp at pixel {tuple(int(x) for x in grasp.pixel)} predicted {CLASS_NAMES[int(grasp.class_id)]} "
-                f"on {self._what_is_at(grasp, grasp_object)}; the contaminant is object {contaminant} "
-                f"({CLASS_NAMES[target_class]}){after}")
-        elif category is None and not memory.finished:
-            category, detail = Failure.OUT_OF_TIME.value, f"in phase {phase} after {self.config.max_trial_time:g} s"
-        elif category is None:
-            if held is not None and held != contaminant:
-                category, detail = Failure.WRONG_OBJECT.value, (
-                    f"picked object {held} ({CLASS_NAMES[spec.objects[held].class_id]}), the contaminant is "
-                    f"object {contaminant} ({CLASS_NAMES[target_class]})")
-            else:
-                b = self.config.place_bin
-                p = final[contaminant]
-                category, detail = Failure.MISSED_BIN.value, (
-                    f"released; the contaminant came to rest at {np.round(p, 3).tolist()}, the place bin's inside "
-                    f"spans x {b.center[0] - b.inner_size[0] / 2:.3f}..{b.center[0] + b.inner_size[0] / 2:.3f}, "
-                    f"y {b.center[1] - b.inner_size[1] / 2:.3f}..{b.center[1] + b.inner_size[1] / 2:.3f}, "
-                    f"z <= {b.wall_height:g}")
-        reason = describe(category, detail)
-        settled = observation.settled
-        released = (memory.phase_times or {}).get("RELEASE")
-        timings = {"perceive": memory.perceive_s, "plan": memory.plan_s,
-                   "sim_time": context.get_time() - observation.time,
-                   "settle_sim_time": None if settled is None else settled.time,
-                   # a pick's cycle in simulated time, from the first image to the release (successes only)
-                   "cycle_sim_time": released - observation.time if success and released is not None else None}
-        return TrialRecord(
-            seed=int(spec.seed if seed is None else seed), contaminant_class=target_class,
-            paper_only=bool(contaminant is None if paper_only is None else paper_only), scene=objects,
-            target_class=target_class, grasp=None if grasp is None else grasp.to_dict(), picked=grasp is not None,
-            predicted_class=None if grasp is None else int(grasp.class_id), grasp_object=grasp_object,
-            grasp_object_class=None if grasp_object is None else spec.objects[grasp_object].class_id,
-            recognized=recognized, grasp_success=success, held_object=held, failure_reason=reason,
-            final_phase=str(phase), timings=timings, segmenter=self.segmenter_name,
-            settled=True if settled is None else bool(settled.settled), failure_category=category,
-            failure_detail=detail, lifted=held is not None,
-            settle_retries=0 if settled is None else int(getattr(settled, "retries", 0)),
-            paper_share=None if observation.paper_share is None else round(observation.paper_share, 4))
+        body_to_object = {int(b.index()): i for i, b in enumerate(self.scene.bodies)}
+        end = TrialEnd(final_positions=final, in_place_bin=[self.station.in_place_bin(p) for p in final],
+                       status=memory, held_object=body_to_object.get(int(memory.held_body)),
+                       sim_time=context.get_time())
+        return judge_trial(self.spec, observation, end, self.config, self.segmenter_name, seed=seed,
+                           contaminant_class=contaminant_class, paper_only=paper_only, wall=wall)
 
 
 # --------------------------------------------------------------------------------------------- the cell
 class SortingCell:
-    """A built cell (``build_sorting_cell``): the current diagram and named handles, and trials.
+    """A cell (``SortingCell.from_scenario``, ``build_sorting_cell``): trials of one Scenario, and the handles
+    of the most recently built diagram.
 
-    Handles (of the most recently built diagram): ``diagram``, ``station`` (the SortingStation), its
-    ``plant``, ``scene_graph``, ``camera``, ``scene`` (SceneHandles), ``spec`` (SceneSpec), ``ur5``,
-    ``cup``, ``systems`` (the application systems by name: segmenter, grasp_selector, suction,
-    planner) and ``steps`` (the SortingTrial on this diagram); ``ik`` is the planner's IK model (kept
-    across builds for the same surface).
+    Handles: ``diagram``, ``station`` (the SortingStation), its ``plant``, ``scene_graph``, ``camera``,
+    ``scene`` (SceneHandles), ``spec`` (SceneSpec), ``ur5``, ``cup``, ``systems`` (the application systems
+    by name: segmenter, grasp_selector, suction, planner) and ``steps`` (the SortingTrial on this
+    diagram); ``ik`` is the planner's IK model (kept across builds for the same surface and cup). None
+    until the first ``build`` or ``run_trial``; ``builds`` counts the diagrams built.
     ``systems`` given here substitute application systems at every build (module docstring).
     """
 
     def __init__(self, config: SortingCellConfig, segmenter="oracle", segmenter_name: str | None = None,
                  grasp_params=None, meshcat=None, systems: dict[str, Any] | None = None):
+        from wastegan.grasp import GraspParams
+
         self.config = config
         self.segmenter = segmenter
-        self.segmenter_name = segmenter_name or (segmenter if isinstance(segmenter, str) else type(segmenter).__name__)
-        self.grasp_params = grasp_params if grasp_params is not None else config.default_grasp_params()
+        self._make_segmenter, name = segmenter_maker(segmenter)
+        self.segmenter_name = segmenter_name or name
+        self.grasp_params = grasp_params if grasp_params is not None else GraspParams()
         self.meshcat = meshcat
         self.substitutes = dict(systems or {})
         self._ik = None
@@ -497,6 +446,13 @@ class SortingCell:
         self.visualizer = None
         self.scene = self.spec = self.ur5 = self.cup = None
         self.build_s = 0.0
+        self.builds = 0
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, meshcat=None, systems: dict[str, Any] | None = None,
+                      segmenter_name: str | None = None) -> SortingCell:
+        """A cell for ``scenario`` (nothing built yet: ``run_trial`` builds each trial's diagram once)."""
+        return cls(scenario.cell, scenario.segmenter, segmenter_name, scenario.grasp, meshcat, systems)
 
     # -- building -------------------------------------------------------------------------------------
     @property
@@ -507,16 +463,15 @@ class SortingCell:
     def ik(self):
         return self._ik
 
-    def ik_for(self, surface, suction=None):
-        """The planner's IK model for a scene surface and cup (cached: both are the same every trial)."""
+    def ik_for(self, surface):
+        """The planner's IK model for a scene surface (cached: it is the same every trial)."""
         from drake_systems.ik import ToolIk
         from drake_systems.station import environment_boxes
 
-        suction = suction if suction is not None else self.config.suction
         boxes = environment_boxes(self.config, surface)
-        key = (tuple(boxes), repr(suction))
+        key = (tuple(boxes), repr(self.config.suction))
         if self._ik is None or self._ik_key != key:
-            self._ik = ToolIk(self.X_WBase, boxes, suction, self.config.ik)
+            self._ik = ToolIk(self.X_WBase, boxes, self.config.suction, self.config.ik)
             self._ik_key = key
         return self._ik
 
@@ -536,11 +491,7 @@ class SortingCell:
 
         start = time.perf_counter()
         builder = DiagramBuilder()
-        grasp_params = resolve_grasp_params(grasp_params if grasp_params is not None else self.grasp_params,
-                                            self.segmenter, self.config)
-        # a radius given in GraspParams (sim tune searches it) sizes the physical cup too
-        config = self.config.with_cup_radius(grasp_params.cup_radius_m)
-        station = builder.AddSystem(SortingStation(config, spec, self.meshcat))
+        station = builder.AddSystem(SortingStation(self.config, spec, self.meshcat))
         if replay_q is not None:
             from pydrake.systems.primitives import TrajectorySource
 
@@ -549,23 +500,27 @@ class SortingCell:
             builder.Connect(source.get_output_port(), station.GetInputPort("ur5.desired_state"))
             systems = {"replay": source}
         else:
-            systems = add_application(builder, station, segmenter=self.segmenter, grasp_params=grasp_params,
-                                      ik=self.ik_for(spec.surface, config.suction), systems=self.substitutes)
+            systems = add_application(builder, station, segmenter=self._make_segmenter,
+                                      grasp_params=grasp_params if grasp_params is not None else self.grasp_params,
+                                      ik=self.ik_for(spec.surface), systems=self.substitutes)
+        export_station_ports(builder, station)
         self.diagram = builder.Build()
         self.diagram.set_name("sorting_cell")
         self.station, self.systems, self.spec = station, systems, spec
-        self.steps = SortingTrial(station, systems["planner"], self.segmenter_name) if "planner" in systems else None
+        self.steps = SortingTrial(station, systems["planner"], self.segmenter_name, systems) \
+            if "planner" in systems else None
         self.plant, self.scene_graph, self.camera = station.plant, station.scene_graph, station.camera
         self.scene, self.ur5, self.cup, self.visualizer = station.scene, station.ur5, station.cup, station.visualizer
         self.build_s = time.perf_counter() - start
+        self.builds += 1
         return self
 
     # -- one trial ------------------------------------------------------------------------------------
     def run_trial(self, seed: int, contaminant_class: int | None = None, paper_only: bool = False,
                   keep_images: bool = False, record: bool = False, grasp_params=None):
         """One pick attempt on a freshly settled scene -> TrialRecord (and TrialArtifacts with
-        ``keep_images=True``, as a tuple): build, then ``steps``' settle, observe, execute, judge.
-        ``grasp_params`` replace the cell's for this trial only. ``record=True`` records the Meshcat
+        ``keep_images=True``, as a tuple): the trial's one build, then ``steps``' settle, observe, execute,
+        judge. ``grasp_params`` replace the cell's for this trial only. ``record=True`` records the Meshcat
         animation (needs a meshcat at build time); ``publish_recording`` then makes it playable."""
         from pydrake.systems.analysis import Simulator
 
@@ -584,56 +539,47 @@ class SortingCell:
         sim_s = time.perf_counter() - start
         if record and self.visualizer is not None:
             self.visualizer.StopRecording()
-        record_ = steps.judge(simulator, observation, seed, contaminant_class, paper_only)
-        t = record_.timings
-        record_.timings = {
-            "build": self.build_s, "settle": settle_s, "perceive": t["perceive"], "plan": t["plan"],
-            "execute": max(sim_s - t["perceive"] - t["plan"], 0.0), "total": time.perf_counter() - t_total,
-            "sim_time": t["sim_time"], "settle_sim_time": t["settle_sim_time"], "cycle_sim_time": t["cycle_sim_time"],
-        }
+        wall = {"build": self.build_s, "settle": settle_s, "execute_and_perceive": sim_s,
+                "total": time.perf_counter() - t_total}
+        record_ = steps.judge(simulator, observation, seed, contaminant_class, paper_only, wall)
         if not keep_images:
             return record_
-        last = getattr(self.systems["segmenter"], "last", None)
-        predicted = None if last is None else last.labels
         memory = steps.status(simulator.get_context())
-        return record_, TrialArtifacts(observation.rgb, observation.gt_classes, predicted, memory.grasp_result,
-                                       trace_t, trace_q)
+        return record_, TrialArtifacts(observation.rgb, observation.gt_classes, observation.predicted,
+                                       memory.grasp_result, trace_t, trace_q)
 
     def publish_recording(self) -> None:
         if self.visualizer is not None:
             self.visualizer.PublishRecording()
 
 
-def _contaminant_index(spec) -> int | None:
-    """Index of the scene's contaminant (the first object that is not background), None if none."""
-    return next((i for i, o in enumerate(spec.objects) if o.class_id != BACKGROUND), None)
-
-
-def load_segmenter(segmenter, device: str = "cpu") -> tuple[Any, str]:
-    """``"oracle"``, a checkpoint path (loaded on ``device``) or a loaded Segmenter (left where it is) ->
-    (segmenter object or "oracle", name)."""
-    if isinstance(segmenter, str) and segmenter == "oracle":
-        return "oracle", "oracle"
-    if isinstance(segmenter, (str, os.PathLike)):
-        from wastegan.seg import Segmenter
-
-        path = Path(segmenter)
-        if not path.is_file():
-            raise FileNotFoundError(f"segmenter checkpoint not found: {path} (or pass 'oracle')")
-        return Segmenter.load(path, device), str(path)
-    if hasattr(segmenter, "predict"):
-        return segmenter, getattr(segmenter, "path", type(segmenter).__name__).__str__()
-    raise ValueError(f"segmenter must be 'oracle', a checkpoint path or a Segmenter, got {type(segmenter).__name__}")
+def export_station_ports(builder, station: SortingStation) -> list[str]:
+    """Export every output port of the station from the top-level diagram under the station's own names
+    (``camera.rgb_image``, ``ur5.state``, ...), so a caller reads them from ``cell.diagram`` directly;
+    returns the names."""
+    names = []
+    for i in range(station.num_output_ports()):
+        port = station.get_output_port(i)
+        builder.ExportOutput(port, port.get_name())
+        names.append(port.get_name())
+    return names
 
 
 def build_sorting_cell(config: SortingCellConfig | None = None, segmenter="oracle", grasp_params=None, meshcat=None,
                        seed: int = 0, contaminant_class: int | None = None, paper_only: bool = False,
                        systems: dict[str, Any] | None = None) -> SortingCell:
-    """Build a cell and its diagram for the scene of ``seed`` (``run_trial`` rebuilds per trial).
-    ``grasp_params`` default to ``config.default_grasp_params()``; ``systems`` substitutes
-    application systems (module docstring)."""
+    """A cell with its diagram built for the scene of ``seed``, for looking at and wiring onto
+    (``run_trial`` builds each trial's own). ``segmenter``: anything ``segmenter_maker`` takes;
+    ``grasp_params`` default to ``GraspParams()``; ``systems`` substitutes application systems (module
+    docstring). For trials alone, ``SortingCell.from_scenario`` (or ``run_trial``) builds nothing extra."""
     config = config or SortingCellConfig()
-    model, name = load_segmenter(segmenter, config.segmenter_device)
-    cell = SortingCell(config, model, name, grasp_params, meshcat, systems)
+    cell = SortingCell(config, segmenter, None, grasp_params, meshcat, systems)
     cell.build(cell.sample_spec(seed, contaminant_class, paper_only))
     return cell
+
+
+def run_trial(scenario: Scenario, seed: int, contaminant_class: int | None = None, paper_only: bool = False,
+              keep_images: bool = False, systems: dict[str, Any] | None = None):
+    """One trial of ``scenario`` on the scene of ``seed`` (``SortingCell.run_trial``: one diagram build)."""
+    return SortingCell.from_scenario(scenario, systems=systems).run_trial(seed, contaminant_class, paper_only,
+                                                                            keep_images=keep_images)

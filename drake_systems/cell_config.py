@@ -1,12 +1,12 @@
-"""The sorting cell's configuration (``SortingCellConfig``, YAML presets ``presets/cell_*.yaml``) and
-the scene of a trial it defines (``sample_trial_scene``).
+"""The sorting cell's configuration (``SortingCellConfig``, the ``cell`` part of a Scenario: presets
+``presets/scenario_*.yaml``) and the scene of a trial it defines (``sample_trial_scene``).
 
 One owner per number: the cell's geometry, camera size and trial timing are here; the depth sensor
 (``camera``: ``CellCameraConfig``, the Kinect v2 model's ``KinectV2Params``), the suction cup
-(``SuctionParams``, its ``seal_threshold`` included), the motion (``PlannerParams``), IK and PD gains
-are nested configs; the grasp selection and the approach/descend offsets the planner uses are
-``wastegan.grasp.GraspParams``, which is not part of the cell config (it is tuned on its own):
-``default_grasp_params`` is the one place its default for a cell (sized to the cell's cup) is made.
+(``SuctionParams``: its ``radius`` is the cup radius everything reads, its ``seal_threshold`` included),
+the motion (``PlannerParams``), IK and PD gains are nested configs; the grasp selection and the
+approach/descend offsets the planner uses are ``wastegan.grasp.GraspParams``, the Scenario's ``grasp``
+part (``drake_systems.scenario``).
 """
 
 from __future__ import annotations
@@ -16,13 +16,15 @@ import os
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from drake_systems.depth_model import DEPTH_MODELS, KinectV2Params
 from drake_systems.ik import IkOptions
 from drake_systems.planner import PlannerParams
 from drake_systems.suction import SuctionParams
 from drake_systems.ur5 import Ur5Gains
 from wastegan.classes import CONTAMINANTS
-from wastegan.config import load_yaml, save_yaml, to_dict
+from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 # keys of former cell configs whose number now has one owner elsewhere
@@ -60,7 +62,8 @@ class CellCameraConfig:
 
 @dataclasses.dataclass
 class SortingCellConfig:
-    """Everything that defines a cell; YAML presets in drake_systems/presets/cell_*.yaml."""
+    """Everything that defines a cell; the ``cell`` section of the Scenario presets
+    (drake_systems/presets/scenario_*.yaml), or a YAML file of its own."""
 
     domain: str = "lab"  # scene preset name or YAML path (surface, camera, lighting, clutter)
     width: int = 320  # camera image size (the grasp deprojection uses the same intrinsics)
@@ -144,25 +147,19 @@ class SortingCellConfig:
 
     @classmethod
     def preset(cls, name: str = "lab") -> SortingCellConfig:
-        """A packaged preset: ``cell_<name>.yaml`` in drake_systems/presets."""
-        path = PRESET_DIR / f"cell_{name}.yaml"
+        """The cell of a packaged Scenario preset: the ``cell`` section of ``scenario_<name>.yaml`` in
+        drake_systems/presets."""
+        path = PRESET_DIR / f"scenario_{name}.yaml"
         if not path.is_file():
-            choices = sorted(p.stem[5:] for p in PRESET_DIR.glob("cell_*.yaml"))
+            choices = sorted(p.stem[len("scenario_"):] for p in PRESET_DIR.glob("scenario_*.yaml"))
             raise ValueError(f"unknown cell preset {name!r}; expected one of {', '.join(choices)}")
-        return cls.from_yaml(path)
+        return from_dict(cls, (yaml.safe_load(path.read_text()) or {}).get("cell", {}), f"{path}: cell")
 
     def save(self, path: str | os.PathLike) -> None:
         save_yaml(self, path)
 
     def to_dict(self) -> dict[str, Any]:
         return to_dict(self)
-
-    def default_grasp_params(self):
-        """The ``GraspParams`` a cell uses when none are given: the defaults, with the erosion sized
-        to this cell's suction cup (the one place this default is made)."""
-        from wastegan.grasp import GraspParams
-
-        return GraspParams(cup_radius_m=self.suction.radius)
 
     def seal_model(self):
         """The cup's seal law and the IK's cone as the seal-aware grasp choice needs them
@@ -172,12 +169,6 @@ class SortingCellConfig:
         s = self.suction
         return SealModel(s.radius, s.seal_tolerance, s.max_gap, s.seal_threshold, self.planner.approach_cone_deg,
                          s.conform_tilt_deg)
-
-    def with_cup_radius(self, radius_m: float) -> SortingCellConfig:
-        """This config with the physical cup of ``radius_m`` (``GraspParams.cup_radius_m`` drives the cup)."""
-        if abs(radius_m - self.suction.radius) < 1e-12:
-            return self
-        return dataclasses.replace(self, suction=dataclasses.replace(self.suction, radius=float(radius_m)))
 
 
 def trial_contaminants(seed: int, contaminant_class: int | None = None, paper_only: bool = False) -> list[int]:

@@ -134,6 +134,7 @@ class PlannerStatus:
 
     phase: Phase = Phase.HOME
     start_time: float = 0.0  # sim time the attempt may start (the cell sets it once the scene settled)
+    observed: object = None  # the GraspResult handed over with the start (None: evaluate the grasp input)
     reason: str | None = None  # why the attempt failed, "category: detail" (None while running or after success)
     failure: Failure | None = None  # the failure category (drake_systems.failures)
     detail: str | None = None  # the failure's measurements
@@ -146,6 +147,7 @@ class PlannerStatus:
     plan_s: float = 0.0  # wall time of IK + trajectory construction
     phase_times: dict = dataclasses.field(default_factory=dict)  # phase -> sim time entered
     trajectory: object = None  # PiecewisePolynomial of the current motion (None = hold)
+    trajectory_rate: object = None  # its first derivative, made once when the motion is stored
     hold_q: np.ndarray | None = None
     poses: dict = dataclasses.field(default_factory=dict)  # name -> q (6,)
     phase_start: float = 0.0
@@ -194,7 +196,6 @@ class PickPlacePlanner(LeafSystem):
         self._seal_threshold = float(SuctionParams().seal_threshold if seal_threshold is None else seal_threshold)
         self._place_W = np.asarray(place_W, float)  # tip position above the place bin
         self._home = np.asarray(p.home_q, float)
-        self._derivative = None  # (trajectory, its derivative) of the latest desired-state evaluation
         self._robot_state = self.DeclareVectorInputPort("robot_state", 12)
         self._grasp = self.DeclareAbstractInputPort("grasp", AbstractValue.Make(GraspResult([], "not evaluated")))
         self._seal = self.DeclareVectorInputPort("seal_quality", 1)
@@ -236,11 +237,17 @@ class PickPlacePlanner(LeafSystem):
         """The planner's memory in ``context`` (its own context)."""
         return context.get_abstract_state(self._memory).get_value()
 
-    def set_start_time(self, context, t: float) -> None:
-        """Let the attempt begin at sim time ``t`` (``inf`` keeps the arm parked)."""
+    def set_start_time(self, context, t: float, observed=None, perceive_s: float | None = None) -> None:
+        """Let the attempt begin at sim time ``t`` (``inf`` keeps the arm parked). ``observed``: the
+        GraspResult of the view at ``t``, already computed (``SortingTrial.observe``), which the attempt
+        then uses instead of evaluating its ``grasp`` input again; ``perceive_s`` its wall time."""
         if math.isnan(t):
             raise ValueError("start time must be a number or inf, got nan")
-        context.get_mutable_abstract_state(self._memory).get_mutable_value().start_time = float(t)
+        memory = context.get_mutable_abstract_state(self._memory).get_mutable_value()
+        memory.start_time = float(t)
+        memory.observed = observed
+        if perceive_s is not None:
+            memory.perceive_s = float(perceive_s)
 
     # -- outputs -------------------------------------------------------------------------------------
     def _calc_desired(self, context, output: BasicVector):
@@ -250,12 +257,7 @@ class PickPlacePlanner(LeafSystem):
             output.SetFromVector(np.concatenate([memory.hold_q, np.zeros(6)]))
             return
         t = min(max(context.get_time(), traj.start_time()), traj.end_time())
-        # evaluated at every plant step: the derivative polynomial is made once per trajectory (trajectories
-        # are never changed once stored), not by EvalDerivative at every call
-        cached = self._derivative
-        if cached is None or cached[0] is not traj:
-            cached = self._derivative = (traj, traj.derivative(1))
-        output.SetFromVector(np.concatenate([traj.value(t)[:, 0], cached[1].value(t)[:, 0]]))
+        output.SetFromVector(np.concatenate([traj.value(t)[:, 0], memory.trajectory_rate.value(t)[:, 0]]))
 
     def _calc_command(self, context, output: BasicVector):
         output.SetAtIndex(0, self.status(context).command)
@@ -363,7 +365,9 @@ class PickPlacePlanner(LeafSystem):
         memory.phase_times[phase.value] = t
         memory.lag_since, memory.max_lag = None, 0.0
         if trajectory is not None:
-            memory.trajectory = trajectory
+            # the desired state is read at every plant step: its rate polynomial is made once per motion
+            # and kept beside it in the state (never on the System, which calc functions must not change)
+            memory.trajectory, memory.trajectory_rate = trajectory, trajectory.derivative(1)
 
     def _blocked(self, memory: PlannerStatus, q: np.ndarray, t: float) -> bool:
         """The tracking-error monitor: fail (and return True) once a joint has lagged its path by more
@@ -397,14 +401,17 @@ class PickPlacePlanner(LeafSystem):
         memory.reason = describe(failure.value, detail)
         if memory.trajectory is not None:  # stop where the arm is going to be now, then stay
             memory.hold_q = memory.trajectory.value(min(t, memory.trajectory.end_time()))[:, 0]
-        memory.trajectory = None
+        memory.trajectory = memory.trajectory_rate = None
         self._enter(memory, Phase.FAILED, t)
 
     def _observe_and_plan(self, context, memory: PlannerStatus, q: np.ndarray, t: float) -> None:
         self._enter(memory, Phase.OBSERVE, t)
-        start = time.perf_counter()
-        result = self._grasp.Eval(context)  # renders + segments + selects, once per attempt
-        memory.perceive_s = time.perf_counter() - start
+        if memory.observed is not None:  # the trial's observation computed it on this view
+            result = memory.observed
+        else:
+            start = time.perf_counter()
+            result = self._grasp.Eval(context)  # renders + segments + selects, once per attempt
+            memory.perceive_s = time.perf_counter() - start
         memory.grasp_result = result
         grasp = result.best
         memory.grasp = grasp

@@ -93,15 +93,15 @@ def test_oracle_trial_on_an_easy_seed_puts_the_contaminant_in_the_bin(oracle_cel
     calls = {"segment": 0, "select": 0}
     system, select = type(oracle_cell.systems["segmenter"]), grasp.select_grasps
 
-    def segment(self, context, real=system._segment):
+    def segment(self, inputs, real=system.segment):
         calls["segment"] += 1
-        return real(self, context)
+        return real(self, inputs)
 
     def counted_select(*args, **kwargs):
         calls["select"] += 1
         return select(*args, **kwargs)
 
-    monkeypatch.setattr(system, "_segment", segment)
+    monkeypatch.setattr(system, "segment", segment)
     monkeypatch.setattr(grasp, "select_grasps", counted_select)
     record = oracle_cell.run_trial(EASY_SEED, contaminant_class=EASY_CLASS)
     assert isinstance(record, TrialRecord)
@@ -167,29 +167,6 @@ def test_the_approach_cone_must_agree_with_the_seal_tolerance():
     dataclasses.replace(config, planner=PlannerParams(approach_cone_deg=8.0))  # within the 15 deg bellows
     with pytest.raises(ValueError, match="approach_cone_deg=25 lets the cup tilt open 4.9 mm"):
         dataclasses.replace(config, planner=PlannerParams(approach_cone_deg=25.0))
-
-
-def test_cup_radius_of_the_grasp_params_sizes_the_physical_cup(oracle_cell):
-    spec = oracle_cell.sample_spec(0, 3)
-    oracle_cell.build(spec, grasp_params=GraspParams(cup_radius_m=0.02))
-    assert oracle_cell.cup.params.radius == 0.02 and oracle_cell.systems["suction"].params.radius == 0.02
-    assert oracle_cell.config.suction.radius == 0.015  # the cell's own config is unchanged
-    oracle_cell.build(spec)
-    assert oracle_cell.cup.params.radius == 0.015
-
-
-def test_a_cell_yaml_cup_radius_is_the_cup_when_the_grasp_params_leave_it_out(tmp_path):
-    """The cup radius has one owner, the cell's suction config: grasp parameters from a YAML without
-    cup_radius_m do not resize the cup back to a default."""
-    config_path, grasp_path = tmp_path / "cell.yaml", tmp_path / "grasp.yaml"
-    config_path.write_text("suction:\n  radius: 0.02\n")
-    grasp_path.write_text("threshold: 0.6\n")
-    config = SortingCellConfig.from_yaml(config_path)
-    params = GraspParams.from_yaml(grasp_path)
-    assert params.cup_radius_m is None
-    cell = build_sorting_cell(config, segmenter="oracle", grasp_params=params)
-    assert cell.cup.params.radius == 0.02 and cell.systems["suction"].params.radius == 0.02
-    assert cell.systems["grasp_selector"].params.cup_radius_m == 0.02  # the erosion uses the same cup
 
 
 def test_a_scene_still_moving_is_settled_longer_before_the_robot_looks():

@@ -25,8 +25,8 @@ class PaintingSegmenter(OracleSegmenterSystem):
         super().__init__(station.labels_to_classes, spec.camera.width, spec.camera.height)
         self._scene, self._paint = station.scene, paint
 
-    def _segment(self, context) -> Segmentation:
-        render = self._label.Eval(context).data[..., 0]
+    def segment(self, inputs) -> Segmentation:
+        render = inputs["label_image"].data[..., 0]
         classes = self._label_to_class(render)
         instances = labels_to_instances(render, self._scene)
         target = (instances == 0) & (classes == 0) if self._paint == "cell" else (instances > 0) & (classes == 0)
@@ -64,20 +64,26 @@ def test_a_grasp_on_paper_is_blamed_on_perception_with_what_it_lies_on():
 def test_the_operating_point_travels_in_the_checkpoint_and_an_old_one_falls_back(caplog):
     """A learned segmenter's stored region threshold is the cell's; one without (a checkpoint made before
     operating points) falls back to GraspParams.threshold with a log line; an explicit value wins; the
-    oracle needs none; the cup radius comes from the cell's suction config."""
+    oracle needs none."""
     import logging
-    from types import SimpleNamespace
 
     from drake_systems.cell import resolve_grasp_params
+    from drake_systems.perception import LearnedSegmenterSystem, OracleSegmenterSystem
 
-    config = sparse_lab_cell()
-    fitted = SimpleNamespace(predict=lambda rgb: None, operating_point={"region_threshold": 0.81}, path="new.pt")
-    assert resolve_grasp_params(GraspParams(), fitted, config).region_threshold == pytest.approx(0.81)
-    assert resolve_grasp_params(GraspParams(), fitted, config).cup_radius_m == config.suction.radius
-    assert resolve_grasp_params(GraspParams(region_threshold=0.6), fitted, config).region_threshold == 0.6
-    old = SimpleNamespace(predict=lambda rgb: None, operating_point=None, path="old.pt")
+    class Fitted:
+        def __init__(self, operating_point, path):
+            self.operating_point, self.path = operating_point, path
+
+        def predict(self, rgb):
+            return None
+
+    fitted = LearnedSegmenterSystem(Fitted({"region_threshold": 0.81}, "new.pt"), 32, 24)
+    assert resolve_grasp_params(GraspParams(), fitted).region_threshold == pytest.approx(0.81)
+    assert resolve_grasp_params(GraspParams(region_threshold=0.6), fitted).region_threshold == 0.6
+    old = LearnedSegmenterSystem(Fitted(None, "old.pt"), 32, 24)
     with caplog.at_level(logging.WARNING, logger="drake_systems.cell"):
-        params = resolve_grasp_params(GraspParams(threshold=0.7), old, config)
+        params = resolve_grasp_params(GraspParams(threshold=0.7), old)
     assert params.region_threshold == pytest.approx(0.7)
     assert "old.pt has no stored operating point" in caplog.text
-    assert resolve_grasp_params(GraspParams(), "oracle", config).region_threshold is None
+    oracle = OracleSegmenterSystem(lambda labels: labels, 32, 24)
+    assert resolve_grasp_params(GraspParams(), oracle).region_threshold is None

@@ -371,7 +371,11 @@ def test_ctrl_c_is_one_line_exit_130_and_the_run_resumes(files, tmp_path, comman
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("interrupted: finished outputs are kept") == 1, stderr
+    kept = {"seg_train": f"interrupted: wastegan seg train: {out}/last.pt, written after each epoch, is kept; "
+                         "the same command with --resume continues from it",
+            "gan_train": f"interrupted: wastegan gan train: {out}/checkpoint.pt, written every checkpoint_every "
+                         "steps, is kept; the same command with --resume continues from it bit for bit"}[command]
+    assert "Traceback" not in stderr and stderr.count("interrupted:") == 1 and kept in stderr, stderr
     assert state.is_file()
 
 
@@ -396,5 +400,20 @@ def test_ctrl_c_of_a_trial_batch_with_workers_is_one_line_and_no_worker_tracebac
     os.killpg(process.pid, signal.SIGINT)  # the whole process group, as Ctrl-C in a terminal
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("interrupted: finished outputs are kept") == 1, stderr
+    assert "Traceback" not in stderr and stderr.count("interrupted:") == 1, stderr
+    assert f"interrupted: wastegan sim trials: the finished trials are in {out}/results.jsonl" in stderr, stderr
     assert len(rows.read_text().splitlines()) >= 1  # the finished rows are kept for the resume
+
+
+@pytest.mark.parametrize("argv, kept", [
+    (["sim", "tune", "--segmenter", "oracle", "--out", "st"], "completed Optuna trials are in st/study.db"),
+    (["data", "render", "--domain", "lab", "--out", "d"], "the complete frames are kept"),
+    (["seg", "sweep", "--out", "sw"], "the finished cells are kept"),
+    (["gan", "generate", "--out", "g"], "the pairs written are kept"),
+    (["data", "stats", "d"], "finished outputs are kept; run the same command again"),
+])
+def test_every_long_command_says_what_an_interrupt_kept(argv, kept):
+    from wastegan_cli.main import interrupted_line
+
+    line = interrupted_line(argv)
+    assert line.startswith("interrupted: ") and kept in line and "\n" not in line

@@ -12,6 +12,7 @@ import yaml
 
 from drake_systems.cell_config import SortingCellConfig
 from drake_systems.presets import load_preset as load_domain
+from drake_systems.scenario import Scenario
 from wastegan.config import ConfigError, from_dict
 from wastegan.gan.config import load_preset as load_gan
 from wastegan.grasp import GraspParams
@@ -29,8 +30,8 @@ def _grasp_file(tmp_path: Path) -> Path:
 # (file, loader); the grasp parameters ship as code defaults, written out once
 SHIPPED = (
     [(p, load_domain) for p in sorted((ROOT / "drake_systems/presets").glob("*.yaml"))
-     if not p.name.startswith("cell_")]
-    + [(p, SortingCellConfig.from_yaml) for p in sorted((ROOT / "drake_systems/presets").glob("cell_*.yaml"))]
+     if not p.name.startswith("scenario_")]
+    + [(p, Scenario.load) for p in sorted((ROOT / "drake_systems/presets").glob("scenario_*.yaml"))]
     + [(p, load_gan) for p in sorted((ROOT / "wastegan/gan/presets").glob("*.yaml"))]
     + [(p, load_gan) for p in sorted((ROOT / "benchmarks/study").glob("*.yaml"))]
     + [(p, load_seg) for p in sorted((ROOT / "wastegan/seg/presets").glob("*.yaml"))]

@@ -116,10 +116,10 @@ def test_segmenter_moves_between_devices_and_the_cell_system_takes_a_device(tmp_
     assert seg.device == torch.device("cpu") and seg.to("cpu") is seg
     pytest.importorskip("pydrake")
     from drake_systems.cell_config import SortingCellConfig
-    from drake_systems.perception import SegmenterSystem
+    from drake_systems.perception import LearnedSegmenterSystem
 
     assert SortingCellConfig().segmenter_device == "cpu"
-    assert SegmenterSystem(seg, 32, 24, device="cpu")._segmenter.device == torch.device("cpu")
+    assert LearnedSegmenterSystem(seg, 32, 24, device="cpu")._segmenter.device == torch.device("cpu")
     if not torch.cuda.is_available():
         with pytest.raises(DeviceError, match="CUDA is not available"):
-            SegmenterSystem(seg, 32, 24, device="cuda")
+            LearnedSegmenterSystem(seg, 32, 24, device="cuda")

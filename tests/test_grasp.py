@@ -21,6 +21,7 @@ from wastegan.grasp.components import components_fast, components_reference
 from wastegan.grasp.erosion import disk_kernel, erode_disk, reference_cluster_points, tie_break
 from wastegan.grasp.fast import fast_cluster_points
 from wastegan.grasp.overlay import draw_overlay
+from wastegan.grasp.params import DEFAULT_CUP_RADIUS_M
 
 H, W = 120, 160
 METHODS = ("fast", "reference")
@@ -148,10 +149,10 @@ def test_select_reference_equals_fast_on_random_frames():
         labels = random_frame(rng)
         depth = (0.8 + 0.2 * rng.random((H, W))).astype(np.float32)
         logits = rng.normal(size=(5, H, W)).astype(np.float32)
-        params = GraspParams(top_k=50, threshold=0.0, min_area_px=20, cup_radius_m=0.01,
+        params = GraspParams(top_k=50, threshold=0.0, min_area_px=20,
                              classes=((1, 2, 3, 4), (3, 1))[i % 2], thinning_kernel=KERNELS[i % 2])
-        fast = select_grasps(labels, logits, depth, camera(), params)
-        ref = select_grasps(labels, logits, depth, camera(), params.replace(method="reference"))
+        fast = select_grasps(labels, logits, depth, camera(), params, cup_radius_m=0.01)
+        ref = select_grasps(labels, logits, depth, camera(), params.replace(method="reference"), cup_radius_m=0.01)
         assert [c.to_dict() for c in fast.candidates] == [c.to_dict() for c in ref.candidates]
         assert [g.pixel for g in fast.grasps] == [g.pixel for g in ref.grasps]
         assert fast.reason == ref.reason
@@ -187,8 +188,8 @@ def test_l_shape_and_ring_points_lie_inside_the_material(method):
     labels[50:70, 10:70] = 2  # an L whose centroid lies outside it
     cv2.circle(labels, (115, 70), 35, 4, -1)
     cv2.circle(labels, (115, 70), 20, 0, -1)  # a ring 15 px thick
-    params = GraspParams(top_k=10, method=method, cup_radius_m=0.02)  # r = 4 px at 1 m
-    result = select_grasps(labels, None, flat_depth(), camera(), params)
+    params = GraspParams(top_k=10, method=method)
+    result = select_grasps(labels, None, flat_depth(), camera(), params, cup_radius_m=0.02)  # r = 4 px at 1 m
     assert result.reason is None
     by_class = {}
     for g in result.grasps:
@@ -238,12 +239,12 @@ def test_cup_larger_than_every_object(method):
     labels = np.zeros((H, W), np.uint8)
     cv2.circle(labels, (40, 60), 10, 1, -1)
     labels[20:40, 100:150] = 3
-    params = GraspParams(method=method, cup_radius_m=0.06)  # 12 px at 1 m: wider than both objects
-    result = select_grasps(labels, None, flat_depth(), camera(), params)
-    assert result.grasps == [] and result.reason == TOO_SMALL
-    assert result.counts["cup_too_large"] == 2
+    params = GraspParams(method=method)
+    result = select_grasps(labels, None, flat_depth(), camera(), params, cup_radius_m=0.06)  # 12 px at 1 m
+    assert result.grasps == [] and result.reason == TOO_SMALL  # wider than both objects
+    assert result.counts["cup_too_large"] == 2 and "(cup radius 0.06 m)" in result.detail
     # seen from three times farther the cup covers a third of the pixels (4 px) and fits the rectangle
-    far = select_grasps(labels, None, flat_depth(3.0), camera(), params)
+    far = select_grasps(labels, None, flat_depth(3.0), camera(), params, cup_radius_m=0.06)
     assert far.reason is None and [g.class_id for g in far.grasps] == [3]
 
 
@@ -252,8 +253,12 @@ def test_cup_radius_follows_the_depth_at_the_object():
     cv2.circle(labels, (80, 60), 30, 1, -1)
     depth = flat_depth(2.0)
     depth[::7, ::5] = np.nan  # holes do not move the median
-    result = select_grasps(labels, None, depth, camera(), GraspParams(cup_radius_m=0.05))
+    result = select_grasps(labels, None, depth, camera(), GraspParams(), cup_radius_m=0.05)
     assert result.grasps[0].radius_px == pytest.approx(200.0 * 0.05 / 2.0)
+    default = select_grasps(labels, None, depth, camera(), GraspParams())
+    assert default.grasps[0].radius_px == pytest.approx(200.0 * DEFAULT_CUP_RADIUS_M / 2.0)
+    bad = select_grasps(labels, None, depth, camera(), GraspParams(), cup_radius_m=-0.01)
+    assert bad.reason == "invalid_input" and "cup_radius_m" in bad.detail
 
 
 def test_specks_under_min_area_are_too_small():

@@ -19,7 +19,7 @@ runner = CliRunner()
 
 
 def test_yaml_round_trip(tmp_path):
-    params = GraspParams(cup_radius_m=0.02, score_type="logit", threshold=2.5, min_area_px=10, top_k=3,
+    params = GraspParams(score_type="logit", threshold=2.5, min_area_px=10, top_k=3,
                          classes=(1, 3), normal_window=9, method="reference", thinning_kernel="cross")
     params.to_yaml(tmp_path / "g.yaml")
     assert GraspParams.from_yaml(tmp_path / "g.yaml") == params
@@ -27,7 +27,7 @@ def test_yaml_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("field, value", [
-    ("cup_radius_m", -0.01), ("cup_radius_m", float("nan")), ("score_type", "prob"), ("threshold", 1.5),
+    ("choice", "sael"), ("score_type", "prob"), ("threshold", 1.5),
     ("min_area_px", 0), ("top_k", 2.5), ("classes", ()), ("classes", (1, 9)), ("normal_window", 8),
     ("method", "magic"), ("thinning_kernel", "disk"), ("nominal_depth_m", 0), ("approach_offset_m", -1),
 ])
@@ -39,6 +39,10 @@ def test_invalid_values_name_the_parameter(field, value):
 def test_yaml_unknown_key_is_an_error(tmp_path):
     (tmp_path / "g.yaml").write_text("cup_radius: 0.02\n")
     with pytest.raises(ValueError, match="unknown key"):
+        GraspParams.from_yaml(tmp_path / "g.yaml")
+    # the cup's radius has one owner, the cup: a grasp YAML that still sets it is told where it lives
+    (tmp_path / "g.yaml").write_text("cup_radius_m: 0.02\n")
+    with pytest.raises(ValueError, match="cup_radius_m is now suction.radius in the cell config"):
         GraspParams.from_yaml(tmp_path / "g.yaml")
 
 

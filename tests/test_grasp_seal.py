@@ -61,7 +61,7 @@ def test_seal_choice_moves_the_grasp_off_a_step_and_rejects_steep_faces():
     labels[20:100, 30:130] = 2
     depth = plane_depth()
     depth[:, 80:] -= 0.01  # the object's middle (where the erosion rule grasps) has a 1 cm step
-    params = GraspParams(cup_radius_m=0.015)
+    params = GraspParams()
     erosion = select_grasps(labels, None, depth, camera(), params)
     seal = select_grasps(labels, None, depth, camera(), params.replace(choice="seal"), seal=MODEL)
     assert erosion.best is not None and abs(erosion.best.pixel[0] - 80) <= 3

@@ -11,6 +11,7 @@ from drake_systems.failures import Failure
 from drake_systems.ik import ToolIk
 from drake_systems.planner import Phase, PickPlacePlanner, PlannerStatus
 from drake_systems.station import environment_boxes, place_target, robot_base_pose
+from wastegan.grasp import GraspParams
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,7 @@ def lab():
 
 
 def planner_for(config, ik):
-    return PickPlacePlanner(ik, place_target(config), config.planner, config.default_grasp_params(),
+    return PickPlacePlanner(ik, place_target(config), config.planner, GraspParams(),
                             seal_threshold=config.suction.seal_threshold)
 
 

@@ -161,6 +161,12 @@ def test_readme_station_example_runs_from_another_folder(tmp_path):
 
 
 @pytest.mark.slow
+def test_readme_scenario_example_prints_what_the_readme_says(tmp_path):
+    """The README's Scenario block: a preset with two dotted values, one trial, `oracle True True`."""
+    assert run_readme_block("one diagram build, one pick attempt", tmp_path)[-3:] == ["oracle", "True", "True"]
+
+
+@pytest.mark.slow
 def test_readme_first_example_sorts_the_can_and_prints_what_the_readme_says(tmp_path):
     """The README's first Python block: the shipped segmenter in the cell, one trial, `True True None`."""
     assert run_readme_block("a metal can sorted", tmp_path)[-3:] == ["True", "True", "None"]
@@ -178,7 +184,7 @@ def test_own_advance_to_loop_reproduces_run_trial(config):
     station = builder.AddSystem(build_station(config, sample_trial_scene(config, SEED, CLASS)))
     systems = add_application(builder, station)
     simulator = Simulator(builder.Build())
-    trial = SortingTrial(station, systems["planner"], "oracle")
+    trial = SortingTrial(station, systems["planner"], "oracle", systems)
     observation = trial.observe(simulator, trial.settle(simulator))
     context = simulator.get_context()
     while not trial.finished(context, observation):

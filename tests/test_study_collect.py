@@ -374,7 +374,8 @@ def test_a_trimmed_pack_gives_the_same_report_without_frames_sets_or_weights(tmp
              "seeds": [0], "seg_scale": 16, "crop": 16, "gan_steps": 2, "gan_batch": 2, "frames": {"plant_train": 3},
              "seg_preset": "tiny", "seg_epochs": 1, "trial_runs": 2, "paper_only_runs": 1, "scale": "quick"}
     (work / "study.json").write_text(json.dumps(study))
-    (work / "timings.jsonl").write_text('{"stage": "render", "seconds": 1.0, "finished": "2026-01-01T00:00:00+00:00"}\n')
+    (work / "timings.jsonl").write_text(
+        '{"stage": "render", "seconds": 1.0, "finished": "2026-01-01T00:00:00+00:00"}\n')
     (work / "gan" / "wastegan").mkdir(parents=True)
     (work / "gan" / "wastegan" / "sampler.pt").write_bytes(b"weights")
     (work / "trials" / "trials" / "run_0").mkdir(parents=True)

@@ -16,12 +16,14 @@ from wastegan.grasp import GraspParams
 def test_real_oracle_trials_replay_the_same_scene_for_every_segmenter(tmp_path):
     protocol = build_protocol(1, 0, seed=0)
     runners = {
-        "default": CellTrialRunner("oracle"),
-        # other grasp params, same cup (GraspParams.cup_radius_m sizes the physical cup: another radius is
-        # another plant, whose settle agrees only to numerical noise)
-        "far_approach": CellTrialRunner("oracle", grasp_params=GraspParams(approach_offset_m=0.1).to_dict()),
+        "default": CellTrialRunner.of("oracle"),
+        # other grasp params, same cell (another cup radius, cell.suction.radius, is another plant, whose
+        # settle agrees only to numerical noise, and another cache key)
+        "far_approach": CellTrialRunner.of("oracle", grasp_params=GraspParams(approach_offset_m=0.1).to_dict()),
     }
     assert runners["default"].cache_key() == runners["far_approach"].cache_key()  # one cell serves both
+    assert CellTrialRunner.of("oracle", values={"cell.suction.radius": 0.02}).cache_key() != \
+        runners["default"].cache_key()
     with LocalExecutor(workers=1, time_budget_s=300) as executor:
         rows = run_batch(runners, protocol, tmp_path, executor, progress=False)
     assert [r["status"] for r in rows] == ["ok", "ok"], [r["error"] for r in rows]
@@ -47,7 +49,7 @@ def test_runner_gives_its_grasp_params_to_the_trial_and_leaves_the_shared_cell_a
 
     class Cell:
         config = SortingCellConfig()
-        grasp_params = config.default_grasp_params()
+        grasp_params = GraspParams()
 
         def run_trial(self, **kwargs):
             self.kwargs = kwargs
@@ -59,8 +61,8 @@ def test_runner_gives_its_grasp_params_to_the_trial_and_leaves_the_shared_cell_a
     cell, before = Cell(), SortingCellConfig().to_dict()
     params = GraspParams(approach_offset_m=0.12, descend_offset_m=0.02)
     run = build_protocol(1, 0)[0]
-    row = CellTrialRunner("oracle", grasp_params=params.to_dict()).run(cell, run, None)
+    row = CellTrialRunner.of("oracle", grasp_params=params.to_dict()).run(cell, run, None)
     assert cell.kwargs["grasp_params"] == params and row["grasp_params"]["approach_offset_m"] == 0.12
-    row = CellTrialRunner("oracle").run(cell, run, None)
-    assert cell.kwargs["grasp_params"] == cell.grasp_params == SortingCellConfig().default_grasp_params()
-    assert cell.config.to_dict() == before and row["grasp_params"]["cup_radius_m"] == cell.config.suction.radius
+    row = CellTrialRunner.of("oracle").run(cell, run, None)
+    assert cell.kwargs["grasp_params"] == cell.grasp_params == GraspParams()
+    assert cell.config.to_dict() == before and "cup_radius_m" not in row["grasp_params"]

@@ -57,41 +57,49 @@ def test_a_bad_cell_config_is_refused_before_the_batch_starts(tmp_path):
 def test_a_batch_in_which_every_trial_errored_exits_1_and_says_why(tmp_path, monkeypatch):
     from drake_systems.trials.cell_runner import CellTrialRunner
 
-    monkeypatch.setattr(CellTrialRunner, "validate", lambda self: None)  # let the bad config reach the workers
-    bad = tmp_path / "cell.yaml"
-    bad.write_text("suction:\n  vacuum: 3\n")  # read inside the worker: every trial errors
-    args = ["sim", "trials", "--segmenter", "oracle", "--out", str(tmp_path / "out"), "--runs", "1",
-            "--paper-only-runs", "0", "--cell-config", str(bad), "--no-thumbnails"]
+    monkeypatch.setattr(CellTrialRunner, "validate", lambda self: None)  # let the bad file reach the workers
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"not a checkpoint")  # loaded inside the worker: every trial errors
+    args = ["sim", "trials", "--segmenter", f"a={bad}", "--out", str(tmp_path / "out"), "--runs", "1",
+            "--paper-only-runs", "0", "--no-thumbnails"]
     result = cli.invoke(app, args)
     assert result.exit_code == 1, result.output
-    assert "no trial of the batch" in result.output and "suction.vacuum: unknown key" in result.output
+    assert "no trial of the batch" in result.output and "broken.pt" in result.output
     assert "retries the errored and timed-out trials" in result.output
 
 
-def test_segmenter_params_give_one_segmenter_its_own_operating_point(tmp_path, monkeypatch):
+def test_segmenter_params_and_values_give_one_segmenter_its_own_operating_point(tmp_path, monkeypatch):
+    """--segmenter-params replaces one segmenter's GraspParams; --segmenter-values sets Scenario paths of one
+    segmenter (sim tune's tuned point, the cup radius included); the others keep the base Scenario."""
     import drake_systems.trials.batch as batch
+    from drake_systems.scenario import save_values
     from wastegan.grasp.params import GraspParams
-    from wastegan_cli.sim_batch import parse_segmenter_params
+    from wastegan_cli.sim_batch import parse_named_files
 
     tuned = tmp_path / "tuned.yaml"
     GraspParams(threshold=0.8).to_yaml(tuned)
+    values = tmp_path / "best_params_fpr0.1.yaml"
+    save_values({"cell.suction.radius": 0.02, "grasp.min_area_px": 90}, values)
     seen = {}
 
     def fake_run_batch(runners, protocol, out, executor, **kwargs):
-        seen.update({name: runner.grasp_params for name, runner in runners.items()})
+        seen.update({name: runner.scenario for name, runner in runners.items()})
         raise batch.BatchFailed("stop here", [])
 
     monkeypatch.setattr(batch, "run_batch", fake_run_batch)
     result = cli.invoke(app, ["sim", "trials", "--segmenter", "a=oracle", "--segmenter", "b=oracle",
-                              "--segmenter-params", f"b={tuned}", "--out", str(tmp_path / "out"), "--runs", "1"])
+                              "--segmenter", "c=oracle", "--segmenter-params", f"b={tuned}",
+                              "--segmenter-values", f"c={values}", "--out", str(tmp_path / "out"), "--runs", "1"])
     assert result.exit_code == 1 and "stop here" in result.output, result.output
-    assert seen["a"] is None and seen["b"]["threshold"] == 0.8
+    assert seen["a"].grasp == GraspParams() and seen["b"].grasp.threshold == 0.8
+    assert seen["c"].cell.suction.radius == 0.02 and seen["c"].grasp.min_area_px == 90
+    assert seen["a"].cell.suction.radius == seen["b"].cell.suction.radius == 0.015
     with pytest.raises(ValueError, match="no --segmenter named 'c'"):
-        parse_segmenter_params([f"c={tuned}"], {"a", "b"})
+        parse_named_files([f"c={tuned}"], {"a", "b"}, "--segmenter-params")
     with pytest.raises(FileNotFoundError, match="gone.yaml"):
-        parse_segmenter_params(["a=gone.yaml"], {"a"})
-    with pytest.raises(ValueError, match="NAME=GRASP_PARAMS"):
-        parse_segmenter_params(["a"], {"a"})
+        parse_named_files(["a=gone.yaml"], {"a"}, "--segmenter-params")
+    with pytest.raises(ValueError, match="--segmenter-values 'a': expected NAME=FILE.yaml"):
+        parse_named_files(["a"], {"a"}, "--segmenter-values")
 
 
 @pytest.mark.parametrize("args, limit", [([], 4096), (["--max-worker-rss-mb", "2048"], 2048),

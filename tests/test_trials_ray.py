@@ -57,7 +57,7 @@ def test_ray_executor_times_out_and_survives_a_dead_actor(local_ray, tmp_path):
 @pytest.mark.slow
 def test_real_oracle_trial_on_ray_matches_local(local_ray, tmp_path):
     protocol = build_protocol(1, 0, seed=5)
-    runners = {"oracle": CellTrialRunner("oracle")}
+    runners = {"oracle": CellTrialRunner.of("oracle")}
     with LocalExecutor(workers=1, time_budget_s=300) as local:
         local_rows = run_batch(runners, protocol, tmp_path / "local", local, thumbnails=False, progress=False)
     with RayExecutor(workers=1, time_budget_s=300) as executor:

@@ -15,9 +15,17 @@ import pytest
 from trials_standin import StandInRunner
 
 import drake_systems.trials.tune as tune_module
+from drake_systems.scenario import SegmenterChoice, load_values
 from drake_systems.trials.protocol import build_protocol
-from drake_systems.trials.tune import SEARCH_SPACE, SOFTMAX_THRESHOLD, STUDY_NAME, best_params_name, search_space, tune
-from wastegan.grasp.params import GraspParams
+from drake_systems.trials.tune import (
+    SEARCH_SPACE,
+    SOFTMAX_THRESHOLD,
+    STUDY_NAME,
+    THRESHOLD,
+    best_params_name,
+    search_space,
+    tune,
+)
 
 TESTS_DIR = Path(__file__).parent
 # Small enough to stay quick, large enough that TPE (after 2 random proposals) shapes the later ones.
@@ -25,11 +33,11 @@ TOY = dict(runs_per_trial=3, paper_only_runs=2, n_startup_trials=2, seed=0, prog
 N_TRIALS = 5
 
 
-def standin_factory(params: GraspParams) -> StandInRunner:
-    return StandInRunner(grasp_params=params.to_dict())
+def standin_factory(values: dict) -> StandInRunner:
+    return StandInRunner(values=values)
 
 
-def no_simulation(params: GraspParams):
+def no_simulation(values: dict):
     raise AssertionError("the stored study should have answered without running a trial")
 
 
@@ -63,8 +71,10 @@ def test_the_study_stores_the_front_and_answers_any_max_fpr_without_simulating(r
     best = summary["best"]
     feasible = [t for t in trials if t["fpr"] <= 0.5]
     assert best["a_g"] == max(t["a_g"] for t in feasible) and best["fpr"] <= 0.5
-    assert GraspParams.from_yaml(out / best_params_name(0.5)).to_dict() == GraspParams(
-        **{**best["grasp_params"], "classes": tuple(best["grasp_params"]["classes"])}).to_dict()
+    assert load_values(out / best_params_name(0.5)) == best["values"]  # the chosen Scenario values
+    assert set(best["values"]) == {"cell.suction.radius", "grasp.min_area_px", "grasp.approach_offset_m",
+                                   "grasp.descend_offset_m", "grasp.region_threshold", "grasp.score_type"}
+    assert best["grasp_params"]["min_area_px"] == best["values"]["grasp.min_area_px"]
     assert (out / "tradeoff.png").stat().st_size > 0
 
     # Other operating points come from the stored trials: the runner factory must not even be called.
@@ -136,9 +146,9 @@ from drake_systems.trials.tune import tune
 
 calls = []
 
-def factory(params):  # the second trial's runs take a minute: the kill finds the worker in mid-run
+def factory(values):  # the second trial's runs take a minute: the kill finds the worker in mid-run
     calls.append(1)
-    return StandInRunner(grasp_params=params.to_dict(), delay_s=60.0 if len(calls) == 2 else 0.0)
+    return StandInRunner(values=values, delay_s=60.0 if len(calls) == 2 else 0.0)
 
 if __name__ == "__main__":
     tune("standin", {out!r}, n_trials={n}, max_fpr=0.5, runner_factory=factory, **{toy!r})
@@ -206,7 +216,7 @@ def test_holdout_check_runs_the_chosen_and_default_params_on_other_scenes(refere
     holdout = summary["holdout"]
     assert holdout["seed"] == 3 and holdout["runs"] == 2 and holdout["paper_only_runs"] == 1
     assert holdout["tuned"]["trial"] == summary["best"]["number"]
-    assert holdout["tuned"]["grasp_params"] == summary["best"]["grasp_params"]
+    assert holdout["tuned"]["values"] == summary["best"]["values"] and holdout["default"]["values"] == {}
     for key in ("tuned", "default"):
         assert holdout[key]["a_g"]["n"] == 2 and holdout[key]["fpr"]["n"] == 1
     assert holdout["simulated_runs"] == 6
@@ -220,18 +230,19 @@ def test_holdout_check_runs_the_chosen_and_default_params_on_other_scenes(refere
 
 
 def test_search_spaces_fit_the_segmenter():
-    oracle = search_space("oracle")
-    assert "threshold" not in oracle and set(oracle) == set(SEARCH_SPACE)  # the oracle's score is always 1
-    learned = search_space("models/a.pt")
-    low, high, _ = learned["threshold"]
+    oracle = search_space(SegmenterChoice("oracle").scores)
+    assert THRESHOLD not in oracle and set(oracle) == set(SEARCH_SPACE)  # the oracle's score is always 1
+    assert "cell.suction.radius" in oracle  # the cup's radius, searched where the cup keeps it
+    learned = search_space(SegmenterChoice("standin").scores)
+    low, high, _ = learned[THRESHOLD]
     assert (low, high) == SOFTMAX_THRESHOLD and 0.0 < low < high < 1.0  # a calibrated probability
 
 
 def test_a_trial_whose_runs_all_errored_stops_the_study_and_writes_no_answer(tmp_path):
     from drake_systems.trials.results import BatchFailed
 
-    def crashing(params):
-        return StandInRunner(grasp_params=params.to_dict(), crash_runs=("c000", "c001", "c002", "p000", "p001"))
+    def crashing(values):
+        return StandInRunner(values=values, crash_runs=("c000", "c001", "c002", "p000", "p001"))
 
     with pytest.raises(BatchFailed, match="no trial of the batch"):
         tune("standin", tmp_path, n_trials=2, max_fpr=0.5, runner_factory=crashing, **TOY)

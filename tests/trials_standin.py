@@ -14,10 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_systems.scenario import register_segmenter
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import write_png
 
 _HELD: list[np.ndarray] = []  # what hold_mb keeps alive for the life of the worker process
+# a segmenter kind whose logits are scores, so that tuning it searches a threshold (it never builds a cell)
+register_segmenter("standin", lambda station: None, scores=True, replace=True)
 
 
 @dataclass
@@ -29,21 +32,21 @@ class StandInRunner:
     delay_s: float = 0.0
     hold_mb: float = 0.0  # memory each trial keeps until its process ends
     build_log: str | None = None  # a file that gets one line per cell build (to count builds)
-    grasp_params: dict = field(default_factory=dict)  # when given, outcomes depend on these instead
+    values: dict = field(default_factory=dict)  # Scenario values (a tuning proposal): outcomes depend on them
 
     def cache_key(self) -> str:
-        return f"standin:{self.skill}:{sorted(self.grasp_params.items())}"
+        return f"standin:{self.skill}:{sorted(self.values.items())}"
 
     def describe(self) -> dict:
-        return {"runner": "standin", "skill": self.skill, "grasp_params": self.grasp_params}
+        return {"runner": "standin", "skill": self.skill, "values": self.values}
 
     def _rates(self) -> tuple[float, float]:
         """(recognition probability, paper pick probability)."""
-        if not self.grasp_params:
+        if not self.values:
             return self.skill, 1.0 - self.skill
-        p = self.grasp_params
-        threshold = p["region_threshold"] if p.get("region_threshold") is not None else p["threshold"]
-        return min(1.0, 0.2 + 30 * p["cup_radius_m"]), 1.0 - threshold if p["score_type"] == "softmax" else 0.5
+        v = self.values
+        threshold = v.get("grasp.region_threshold", v.get("grasp.threshold", 0.5))
+        return min(1.0, 0.2 + 30 * v["cell.suction.radius"]), 1.0 - threshold
 
     def build(self) -> dict:
         if self.build_log:

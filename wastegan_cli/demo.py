@@ -76,7 +76,7 @@ def demo(
     runs = default_runs if runs is None else runs
     paper_only = default_paper_only if paper_only_runs is None else paper_only_runs
     segmenters = demo_segmenters(models)
-    runners = {name: CellTrialRunner(spec) for name, spec in segmenters.items()}
+    runners = {name: CellTrialRunner.of(spec, name=name) for name, spec in segmenters.items()}
     plan = build_protocol(runs, paper_only, seed=seed)
     print(f"demo: {len(runners)} segmenters x {len(plan)} scenes ({runs} contaminant + {paper_only} paper-only), "
           f"{workers} workers -> {out}")

@@ -77,6 +77,9 @@ def predict(
         None, help="Camera JSON, meta.json or dataset root (default: the image's dataset root, if any)."),
     params: Path | None = typer.Option(None, help="GraspParams YAML (default: built-in defaults)."),
     top_k: int | None = typer.Option(None, "--top-k", min=1, help="Override params.top_k."),
+    cup_radius: float | None = typer.Option(None, "--cup-radius", min=0.001, max=0.5,
+                                            help="Suction cup lip radius in metres (default: the cell's "
+                                                 "default cup, wastegan.grasp.params.DEFAULT_CUP_RADIUS_M)."),
     json_out: Path | None = typer.Option(None, "--json", help="Also write the grasp JSON here."),
 ) -> None:
     """Select suction grasp points on one image; prints the grasps as JSON and writes an overlay."""
@@ -119,7 +122,7 @@ def predict(
     if cam is not None and (cam.width, cam.height) != (rgb.shape[1], rgb.shape[0]):
         cam = cam.scaled(rgb.shape[1], rgb.shape[0])
 
-    result = select_grasps(pred, logits, depth_m, cam, grasp_params)
+    result = select_grasps(pred, logits, depth_m, cam, grasp_params, cup_radius_m=cup_radius)
     report = {"image": str(image), "segmenter": checkpoint,
               "camera": str(camera_source) if camera_source else None,
               "params": grasp_params.to_dict(), **result.to_dict()}

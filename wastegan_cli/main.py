@@ -34,18 +34,40 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 
 INTERRUPTED = 130  # the shell's code for a command ended by SIGINT (128 + 2)
+# (group, command) -> what an interrupted run keeps in OUT and how it goes on
+KEPT_ON_INTERRUPT = {
+    ("gan", "train"): "OUT/checkpoint.pt, written every checkpoint_every steps, is kept; the same command with "
+                      "--resume continues from it bit for bit",
+    ("gan", "generate"): "the pairs written are kept; the same command writes the rest",
+    ("seg", "train"): "OUT/last.pt, written after each epoch, is kept; the same command with --resume continues "
+                      "from it",
+    ("seg", "sweep"): "the finished cells are kept; the same command skips them and resumes the cell in training",
+    ("data", "render"): "the complete frames are kept; the same command skips them",
+    ("sim", "trials"): "the finished trials are in OUT/results.jsonl; the same command runs the rest",
+    ("sim", "tune"): "the completed Optuna trials are in OUT/study.db; the same command proposes exactly what an "
+                     "uninterrupted study would",
+}
+
+
+def interrupted_line(argv: list[str]) -> str:
+    """The one line an interrupted command ends with: what it kept (in its --out) and how to go on."""
+    words = [a for a in argv if not a.startswith("-")][:2]
+    out = next((argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--out"), None)
+    kept = KEPT_ON_INTERRUPT.get(tuple(words))
+    if kept is None:
+        return "interrupted: finished outputs are kept; run the same command again to continue"
+    return f"interrupted: wastegan {' '.join(words)}: {kept.replace('OUT', out) if out else kept}"
 
 
 def main() -> None:
     """Run the CLI; Ctrl-C ends any command with one line and exit code 130. Every long job writes its
     state atomically as it goes (checkpoints, rows, frames), so what finished is kept and the same
-    command (with ``--resume`` where it has one) continues from there."""
+    command (with ``--resume`` where it has one) continues from there; the line says which."""
     try:
         app()
     except SystemExit as done:  # typer ends a KeyboardInterrupt with Exit(130) and no word
         if done.code == INTERRUPTED:
-            print("interrupted: finished outputs are kept; run the same command again (with --resume where it "
-                  "has one) to continue", file=sys.stderr)
+            print(interrupted_line(sys.argv[1:]), file=sys.stderr)
         raise
 
 

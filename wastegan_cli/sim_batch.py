@@ -14,44 +14,49 @@ WORKERS = typer.Option(None, min=1,
 EXECUTOR = typer.Option("local", help="'local' worker processes or 'ray'.")
 ADDRESS = typer.Option(None, help="Ray cluster address (default: start a local Ray).")
 CELL_CONFIG = typer.Option(None, help="SortingCellConfig YAML (default: built-in defaults).")
+SCENARIO = typer.Option(None, help="Scenario YAML (cell, segmenter, grasp; drake_systems/scenario.py): the base "
+                                   "that --cell-config and --grasp-params replace parts of.")
 TIME_BUDGET = typer.Option(300.0, min=1.0, help="Seconds per trial before it is stopped (timeout).")
 
 
 def parse_segmenters(specs: list[str]) -> dict[str, str]:
-    """``NAME=CKPT`` / ``NAME=oracle`` (a bare ``oracle`` or ``CKPT`` is named after itself) -> {name: spec}."""
+    """``NAME=CKPT`` / ``NAME=KIND`` (a registered segmenter kind such as ``oracle``; a bare one is named after
+    itself, a bare CKPT after its file) -> {name: what ``SegmenterChoice.parse`` reads}."""
+    from drake_systems.scenario import SEGMENTERS
+
     segmenters: dict[str, str] = {}
     for item in specs:
         name, sep, target = item.partition("=")
         if not sep:
             target = item
-            name = "oracle" if item == "oracle" else Path(item).stem
+            name = item if item in SEGMENTERS else Path(item).stem
         name, target = name.strip(), target.strip()
         if not name or not target:
             raise ValueError(f"--segmenter {item!r}: expected NAME=CKPT or NAME=oracle")
         if name in segmenters:
             raise ValueError(f"--segmenter: the name {name!r} is given twice; names must be unique")
-        if target != "oracle" and not Path(target).is_file():
+        if target not in SEGMENTERS and not Path(target).is_file():
             raise FileNotFoundError(f"--segmenter {name}: checkpoint not found: {target}")
-        segmenters[name] = target
+        segmenters[name] = target if target in SEGMENTERS else str(Path(target).resolve())
     if not segmenters:
         raise ValueError("give at least one --segmenter NAME=CKPT (or NAME=oracle)")
     return segmenters
 
 
-def parse_segmenter_params(items: list[str], names: set[str]) -> dict[str, Path]:
-    """``NAME=YAML`` pairs -> {name: GraspParams YAML}; NAME must be one of the batch's segmenters."""
+def parse_named_files(items: list[str], names: set[str], option: str) -> dict[str, Path]:
+    """``NAME=FILE`` pairs of ``option`` -> {name: file}; NAME must be one of the batch's segmenters."""
     found: dict[str, Path] = {}
     for item in items:
         name, sep, path = (part.strip() for part in item.partition("="))
         if not sep or not name or not path:
-            raise ValueError(f"--segmenter-params {item!r}: expected NAME=GRASP_PARAMS.yaml")
+            raise ValueError(f"{option} {item!r}: expected NAME=FILE.yaml")
         if name not in names:
-            raise ValueError(f"--segmenter-params {item!r}: no --segmenter named {name!r} "
+            raise ValueError(f"{option} {item!r}: no --segmenter named {name!r} "
                              f"(the batch has {', '.join(sorted(names))})")
         if name in found:
-            raise ValueError(f"--segmenter-params: {name!r} is given twice")
+            raise ValueError(f"{option}: {name!r} is given twice")
         if not Path(path).is_file():
-            raise FileNotFoundError(f"--segmenter-params {name}: file not found: {path}")
+            raise FileNotFoundError(f"{option} {name}: file not found: {path}")
         found[name] = Path(path)
     return found
 
@@ -63,6 +68,15 @@ def _check_executor(executor: str, address: str | None, max_worker_rss_mb: int |
         raise ValueError("--address only applies to --executor ray")
     if max_worker_rss_mb is not None and executor != "local":
         raise ValueError("--max-worker-rss-mb only applies to --executor local (Ray has its own memory monitor)")
+
+
+def base_scenario(scenario: Path | None, cell_config: Path | None, grasp_params: Path | None):
+    """The Scenario of ``--scenario`` (default: ``Scenario()``) with its cell replaced by ``--cell-config`` and
+    its grasp parameters by ``--grasp-params`` where given."""
+    from drake_systems.scenario import compose_scenario
+
+    return compose_scenario(_existing(scenario, "scenario"), cell_config=_existing(cell_config, "cell config"),
+                            grasp=_existing(grasp_params, "grasp params"))
 
 
 def _existing(path: Path | None, what: str) -> str | None:
@@ -83,11 +97,15 @@ def trials(
     executor: str = EXECUTOR,
     address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed: picks the scenes, the same for every segmenter."),
-    grasp_params: Path | None = typer.Option(None, help="GraspParams YAML (default: sized to the cell's cup)."),
+    grasp_params: Path | None = typer.Option(None, help="GraspParams YAML (default: GraspParams())."),
     segmenter_params: list[str] = typer.Option([], "--segmenter-params",
-                                               help="NAME=YAML: GraspParams of one segmenter only, e.g. its tuned "
-                                                    "operating point (sim tune's best_params.yaml); repeatable."),
+                                               help="NAME=YAML: GraspParams of one segmenter only; repeatable."),
+    segmenter_values: list[str] = typer.Option([], "--segmenter-values",
+                                               help="NAME=YAML: Scenario values (dotted paths) of one segmenter "
+                                                    "only, e.g. its tuned operating point (sim tune's "
+                                                    "best_params_fpr<F>.yaml); repeatable."),
     cell_config: Path | None = CELL_CONFIG,
+    scenario: Path | None = SCENARIO,
     time_budget: float = TIME_BUDGET,
     max_worker_rss_mb: int | None = typer.Option(
         None, min=0, help="Local workers: a worker process whose peak resident memory has passed this many MB "
@@ -104,6 +122,7 @@ def trials(
     Every checkpoint is loaded before the batch starts (a corrupt or wrong-kind file is an error, exit 2);
     a second batch into the same --out is refused while one runs. Exits 1, saying why, when no trial ran
     to its end (every one errored or timed out)."""
+    from drake_systems.scenario import compose_scenario, load_values
     from drake_systems.trials.batch import run_batch
     from drake_systems.trials.cell_runner import CellTrialRunner
     from drake_systems.trials.executors import make_executor
@@ -119,16 +138,14 @@ def trials(
     if runs + paper_only_runs == 0:  # before any checkpoint is loaded
         raise ValueError("--runs and --paper-only-runs are both 0: the batch would run no trial")
     specs = parse_segmenters(segmenter)
-    # None: the cell's default GraspParams, sized to its suction cup
-    params = GraspParams.from_yaml(grasp_params).to_dict() if grasp_params else None
-    own = {name: GraspParams.from_yaml(path).to_dict()
-           for name, path in parse_segmenter_params(segmenter_params, set(specs)).items()}
-    config = _existing(cell_config, "cell config")
-    runners = {
-        name: CellTrialRunner(segmenter=target if target == "oracle" else str(Path(target).resolve()),
-                              cell_config=config, grasp_params=own.get(name, params))
-        for name, target in specs.items()
-    }
+    base = base_scenario(scenario, cell_config, grasp_params)
+    own = {name: GraspParams.from_yaml(path)
+           for name, path in parse_named_files(segmenter_params, set(specs), "--segmenter-params").items()}
+    values = {name: load_values(path, base)
+              for name, path in parse_named_files(segmenter_values, set(specs), "--segmenter-values").items()}
+    runners = {name: CellTrialRunner(compose_scenario(base, grasp=own.get(name), segmenter=target,
+                                                      values=values.get(name)), name)
+               for name, target in specs.items()}
     protocol = build_protocol(runs, paper_only_runs, seed)
     memory_limit = {} if max_worker_rss_mb is None else {"max_worker_rss_mb": max_worker_rss_mb}  # else the default
     try:
@@ -150,7 +167,7 @@ def trials(
 
 @user_errors
 def tune_command(
-    segmenter: str = typer.Option(..., help="Checkpoint (.pt) or 'oracle'."),
+    segmenter: str = typer.Option(..., help="Checkpoint (.pt) or a registered kind ('oracle')."),
     trials: int = typer.Option(..., "--trials", min=1, help="Completed Optuna trials the study should hold."),
     out: Path = typer.Option(..., help="Output folder: study.db, tradeoff.png, best_params_fpr<F>.yaml, "
                                        "tune_summary.json."),
@@ -164,8 +181,10 @@ def tune_command(
     address: str | None = ADDRESS,
     seed: int = typer.Option(0, min=0, help="Protocol seed (the tuning scenes) and sampler seed."),
     grasp_params: Path | None = typer.Option(None, help="Base GraspParams YAML: the fields not searched and the "
-                                                        "'defaults' of the held-out check (default: the cell's)."),
+                                                        "'defaults' of the held-out check (default: the "
+                                                        "scenario's)."),
     cell_config: Path | None = CELL_CONFIG,
+    scenario: Path | None = SCENARIO,
     storage: str | None = typer.Option(None, help="Optuna storage URL (default: sqlite:///OUT/study.db)."),
     time_budget: float = TIME_BUDGET,
     startup_trials: int = typer.Option(8, min=1, help="Random proposals before TPE models the front."),
@@ -177,11 +196,12 @@ def tune_command(
     holdout_paper_only_runs: int | None = typer.Option(None, min=1, help="Paper-only runs of the held-out check "
                                                                           "(default: --paper-only-runs)."),
 ) -> None:
-    """Map the A_G / FPR trade-off of GraspParams with Optuna (resumable study); pick the operating point.
+    """Map the A_G / FPR trade-off of the grasp values with Optuna (resumable study); pick the operating point.
 
     Exits 1, saying why, when no trial meets --max-fpr (tradeoff.png and tune_summary.json show the front)."""
     import time
 
+    from drake_systems.scenario import Scenario
     from drake_systems.trials.results import BatchFailed
     from drake_systems.trials.tune import best_params_name, tune
     from wastegan.grasp.params import GraspParams
@@ -192,7 +212,7 @@ def tune_command(
     target = parse_segmenters([f"tuned={segmenter}"])["tuned"]
     try:
         summary = tune(
-            segmenter=target if target == "oracle" else str(Path(target).resolve()),
+            segmenter=target,
             out=out,
             n_trials=trials,
             runs_per_trial=runs_per_trial,
@@ -205,6 +225,7 @@ def tune_command(
             time_budget_s=time_budget,
             base_params=GraspParams.from_yaml(grasp_params) if grasp_params else None,
             cell_config=_existing(cell_config, "cell config"),
+            scenario=_existing(scenario, "scenario") and Scenario.load(scenario),
             storage=storage,
             n_startup_trials=startup_trials,
             holdout_seed=holdout_seed,
@@ -245,10 +266,12 @@ def tune_report(summary: dict) -> str:
     by_number = {r["number"]: r for r in summary["trials"]}
     for number in summary["front"]:
         r = by_number[number]
-        g = r["grasp_params"]
+        g, values = r["grasp_params"], r["values"]
+        threshold = g["region_threshold"] if g.get("region_threshold") is not None else g["threshold"]
+        radius = values.get("cell.suction.radius")
         mark = " *" if summary["best"] is not None and number == summary["best"]["number"] else ""
-        lines.append(f"| #{number}{mark} | {r['a_g']:.3f} | {r['fpr']:.3f} | {r['a_c']:.3f} | {g['threshold']:.4f} "
-                     f"| {g['cup_radius_m']:.4f} | {g['min_area_px']} |")
+        lines.append(f"| #{number}{mark} | {r['a_g']:.3f} | {r['fpr']:.3f} | {r['a_c']:.3f} | {threshold:.4f} "
+                     f"| {'base' if radius is None else f'{radius:.4f}'} | {g['min_area_px']} |")
     best = summary["best"]
     lines.append("")
     if best is not None:

@@ -353,7 +353,7 @@ if [ "$TUNE_TRIALS" -gt 0 ]; then
           --workers "$WORKERS" --time-budget "$TRIAL_BUDGET" --out "$WORK/tune/$role" || true
       [ -f "$params" ] || echo "no operating point of $role met FPR <= $FPR_LIMIT on the validation scenes (see $WORK/tune/$role)" >&2
     fi
-    if [ -f "$params" ]; then tuned_args+=(--segmenter "${name}_tuned=$ckpt" --segmenter-params "${name}_tuned=$params"); fi
+    if [ -f "$params" ]; then tuned_args+=(--segmenter "${name}_tuned=$ckpt" --segmenter-values "${name}_tuned=$params"); fi
   done
 fi
 if [ ${#tuned_args[@]} -gt 0 ]; then

@@ -3,11 +3,11 @@
     from drake_systems.trials import CellTrialRunner, LocalExecutor, build_protocol, run_batch, write_report
 
     if __name__ == "__main__":  # workers start with "spawn", which re-imports the main script
-        runners = {"no_aug": CellTrialRunner("models/noaug.pt"), "oracle": CellTrialRunner("oracle")}
+        runners = {"no_aug": CellTrialRunner.of("models/noaug.pt"), "oracle": CellTrialRunner.of("oracle")}
         with LocalExecutor(workers=2, time_budget_s=300) as executor:
             rows = run_batch(runners, build_protocol(58, 10, seed=0), "out/trials", executor)
         summary = write_report(rows, "out/trials")    # summary.json/.md, bars.png, montages
-        tune("oracle", "out/tune", n_trials=20)       # Optuna A_G/FPR front -> tradeoff.png, best_params.yaml
+        tune("oracle", "out/tune", n_trials=20)       # Optuna A_G/FPR front -> tradeoff.png, best_params_fpr0.2.yaml
 
 Modules: protocol (run list), results (rows, results.jsonl), metrics (rates, Wilson intervals,
 McNemar), runner (worker-side task execution), cell_runner (the Drake cell as a trial runner),

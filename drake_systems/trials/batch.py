@@ -115,6 +115,7 @@ def run_batch(
     retry_errors: bool = True,
     retry_timeouts: bool = True,
     validate: bool = True,
+    label: str = "trials",
 ) -> list[dict[str, Any]]:
     """Run the trials not yet in ``out/results.jsonl`` (with ``retry_errors`` / ``retry_timeouts``, also
     those recorded as errors / timeouts); return all rows for these segmenters and runs.
@@ -122,7 +123,7 @@ def run_batch(
     ``executor`` is a LocalExecutor or RayExecutor (anything with ``map(tasks)`` and ``describe()``).
     Raises ``BatchFailed`` (rows recorded) when none of the rows is a trial that ran to its end, and
     ``FolderInUse`` when another process runs a batch in ``out``. ``validate=False`` skips the runners'
-    input checks (a caller that checked them already).
+    input checks (a caller that checked them already). ``label`` names the batch on its progress bar.
     """
     if not segmenters:
         raise ValueError("no segmenters given")
@@ -131,11 +132,11 @@ def run_batch(
     out = Path(out)
     with folder_lock(out):
         return _run_locked(segmenters, protocol, out, executor, seed, thumbnails, progress,
-                           retry_errors, retry_timeouts)
+                           retry_errors, retry_timeouts, label)
 
 
 def _run_locked(segmenters, protocol, out: Path, executor, seed: int, thumbnails: bool, progress: bool,
-                retry_errors: bool, retry_timeouts: bool) -> list[dict[str, Any]]:
+                retry_errors: bool, retry_timeouts: bool, label: str = "trials") -> list[dict[str, Any]]:
     manifest = {
         "seed": seed,
         "runs": sum(1 for r in protocol if not r.paper_only),
@@ -157,7 +158,7 @@ def _run_locked(segmenters, protocol, out: Path, executor, seed: int, thumbnails
         if (name, run.run_id) not in done
     ]
     total = len(protocol) * len(segmenters)
-    with tqdm(total=total, initial=total - len(tasks), desc="trials", unit="trial", disable=not progress) as bar:
+    with tqdm(total=total, initial=total - len(tasks), desc=label, unit="trial", disable=not progress) as bar:
         for row in executor.map(tasks):
             log.append(row)
             bar.update(1)

@@ -1,27 +1,26 @@
 """The trial runner for the Drake sorting cell (``drake_systems.cell``), as used by batches and tuning.
 
-Picklable (plain strings and a dict), so a worker process or Ray actor receives it and builds its own
-cell. The cell is cached per worker by (segmenter, cell config): it loads the segmenter and the IK
-model once, and builds a fresh diagram per trial anyway, so the grasp parameters are passed to each
-trial (``run_trial(..., grasp_params=...)``; the shared cell is never changed) and tuning trials with
-different parameters reuse the same cell. The grasp parameters include the planner's approach and
-descend offsets (``GraspParams.approach_offset_m`` / ``descend_offset_m``, their only owner), so
-tuning them has an effect. Without grasp params the cell's default applies
-(``SortingCellConfig.default_grasp_params``). ``validate()`` checks all three in the calling process
-(batches and studies call it before they start, so a corrupt checkpoint is one clear error, not a
+A runner is one ``Scenario`` (``drake_systems.scenario``): picklable, so a worker process or Ray actor
+receives it and makes its own cell. The cell is cached per worker by the Scenario's cell and segmenter
+(``cache_key``): it holds the loaded segmenter and the IK model, and builds each trial's diagram once, in
+``run_trial``; the grasp parameters go to each trial (the shared cell is never changed), so tuning trials
+that differ in grasp parameters only reuse one cell, and trials that differ in the cell (a tuned cup
+radius, ``cell.suction.radius``) get their own. ``validate()`` loads what a worker would in the calling
+process (batches and studies call it before they start, so a corrupt checkpoint is one clear error, not a
 batch of error rows).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from drake_systems.record import row_fields
+from drake_systems.scenario import Scenario, compose_scenario
 from drake_systems.trials.protocol import RunSpec
 from wastegan.atomic import write_png
 from wastegan.classes import colorize_mask
@@ -30,70 +29,45 @@ from wastegan.hashing import file_sha256
 THUMBNAIL_HEIGHT = 160  # px; camera view | mask, side by side
 
 
-def check_segmenter(segmenter: str) -> None:
-    """``segmenter`` is "oracle" or a loadable segmenter checkpoint (network rebuilt, weights fitted);
-    raises FileNotFoundError or ``CheckpointError`` (a ValueError) naming the file otherwise."""
-    if segmenter == "oracle":
-        return
-    from wastegan.seg.infer import Segmenter
-
-    Segmenter.load(segmenter)
-
-
 @dataclass(frozen=True)
 class CellTrialRunner:
-    """``segmenter`` = "oracle" or a checkpoint path; ``cell_config`` = SortingCellConfig YAML or None
-    (the defaults); ``grasp_params`` = GraspParams fields or None (the cell's default, sized to its cup)."""
+    """Trials of ``scenario`` (the cell, its segmenter, its grasp parameters); ``name`` names the segmenter
+    in the records (default: the segmenter's label)."""
 
-    segmenter: str = "oracle"
-    cell_config: str | None = None
-    grasp_params: dict[str, Any] | None = None
+    scenario: Scenario = field(default_factory=Scenario)
+    name: str | None = None
+
+    @classmethod
+    def of(cls, segmenter: str = "oracle", cell_config: str | None = None, grasp_params: dict[str, Any] | None = None,
+           name: str | None = None, values: dict[str, Any] | None = None) -> CellTrialRunner:
+        """A runner from the command line's parts (``drake_systems.scenario.compose_scenario``): a segmenter
+        (``oracle``, a registered kind or a checkpoint path), a SortingCellConfig YAML (None: the defaults),
+        GraspParams fields (None: the defaults) and dotted Scenario ``values`` set on top."""
+        return cls(compose_scenario(cell_config=cell_config, grasp=grasp_params, segmenter=segmenter, values=values),
+                   name)
 
     def cache_key(self) -> str:
-        return json.dumps(["sorting_cell", self.segmenter, self.cell_config])
+        data = self.scenario.to_dict()
+        return json.dumps(["sorting_cell", data["cell"], data["segmenter"]], sort_keys=True)
 
     def describe(self) -> dict[str, Any]:
         """What decides the results (files by content), for the batch manifest's resume check."""
-        return {
-            "runner": "sorting_cell",
-            "segmenter": self.segmenter,
-            "segmenter_sha256": None if self.segmenter == "oracle" else file_sha256(self.segmenter),
-            "cell_config": self.cell_config,
-            "cell_config_sha256": None if self.cell_config is None else file_sha256(self.cell_config),
-            "grasp_params": self.grasp_params,
-        }
+        return {"runner": "sorting_cell", "scenario": self.scenario.to_dict(),
+                "files_sha256": {path: file_sha256(path) for path in self.scenario.segmenter.files()}}
 
     def validate(self) -> None:
-        """Load the segmenter, the cell config and the grasp params here, raising what a worker would."""
-        check_segmenter(self.segmenter)
-        self.config()
-        self._params()
-
-    def _params(self):
-        from wastegan.grasp import GraspParams
-
-        if self.grasp_params is None:
-            return None
-        data = dict(self.grasp_params)
-        if isinstance(data.get("classes"), list):
-            data["classes"] = tuple(data["classes"])
-        return GraspParams(**data)
-
-    def config(self):
-        """The cell config (the one part of the cache key besides the segmenter)."""
-        from drake_systems.cell_config import SortingCellConfig
-
-        return SortingCellConfig.from_yaml(self.cell_config) if self.cell_config else SortingCellConfig()
+        """Load the segmenter here, raising what a worker would (the Scenario was checked when made)."""
+        self.scenario.check()
 
     def build(self):
-        from drake_systems.cell import build_sorting_cell
+        from drake_systems.cell import SortingCell
 
-        return build_sorting_cell(self.config(), segmenter=self.segmenter, meshcat=None)
+        return SortingCell.from_scenario(self.scenario, segmenter_name=self.name)
 
     def run(self, cell, run: RunSpec, thumbnail: Path | None) -> dict[str, Any]:
         # The cell is shared by every runner with this cache key: this runner's grasp params go to
-        # this trial only (None: the cell's default, sized to its cup).
-        params = self._params() or cell.grasp_params
+        # this trial only.
+        params = self.scenario.grasp
         result = cell.run_trial(
             seed=run.scene_seed,
             contaminant_class=run.contaminant_class,

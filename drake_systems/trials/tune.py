@@ -1,12 +1,13 @@
-"""Grasp-parameter tuning as an operating curve: Optuna maps the A_G / FPR trade-off of GraspParams.
+"""Grasp tuning as an operating curve: Optuna maps the A_G / FPR trade-off over a Scenario's grasp values.
 
-Formulation: a two-objective study, maximise A_G and minimise FPR. Every Optuna trial proposes a
-``GraspParams``, runs the same batch of protocol runs (``runs_per_trial`` contaminant and
-``paper_only_runs`` paper-only scenes from one protocol seed, so trials are compared on identical
-scenes) and reports (A_G, FPR). Runs that errored or timed out count as failures here (a contaminant
-not sorted, a paper-only run that picked: ``incomplete="fail"``), so parameters cannot look good by
-making trials fail. The answer is the front, not one point: the Pareto set (no other trial has both a
-higher A_G and a lower FPR) is plotted as ``tradeoff.png``, and the operating point is a query on the
+Formulation: a two-objective study, maximise A_G and minimise FPR. Every Optuna trial proposes values for
+dotted paths of the base ``Scenario`` (``drake_systems.scenario``: the cup radius where the cup keeps it,
+``cell.suction.radius``; the grasp parameters under ``grasp.``), runs the same batch of protocol runs
+(``runs_per_trial`` contaminant and ``paper_only_runs`` paper-only scenes from one protocol seed, so trials
+are compared on identical scenes) and reports (A_G, FPR). Runs that errored or timed out count as failures
+here (a contaminant not sorted, a paper-only run that picked: ``incomplete="fail"``), so parameters cannot
+look good by making trials fail. The answer is the front, not one point: the Pareto set (no other trial has
+both a higher A_G and a lower FPR) is plotted as ``tradeoff.png``, and the operating point is a query on the
 stored trials,
 
     best(max_fpr) = the trial with the highest A_G among those with FPR <= max_fpr
@@ -14,7 +15,7 @@ stored trials,
 
 so another ``max_fpr`` on a finished study answers at once, without simulating anything.
 
-Stored per trial (Optuna user attributes, in the study): the grasp params, A_C/A_G/FPR with their
+Stored per trial (Optuna user attributes, in the study): the proposed values, the grasp params, A_C/A_G/FPR with their
 Wilson intervals, error/timeout counts, the batch folder and every run's outcome (status, recognised,
 grasped, picked, predicted class, grasp score, failure reason); ``tune_summary.json`` repeats them.
 
@@ -26,13 +27,16 @@ left RUNNING by a killed process (or failed by an interruption) is marked FAIL o
 its slot is proposed again, with the same parameters; its batch under ``OUT/batches/<params hash>/``
 keeps the runs it finished, so only the rest are simulated.
 
-Search space (``search_space``): cup radius, minimum component area, the planner's approach and
-descend offsets, and the score threshold where there is one: a learned segmenter's checkpoints are
+Search space (``search_space``): the cup radius (``cell.suction.radius``), the minimum component area,
+the planner's approach and descend offsets, and the score threshold where there is one: a learned
+segmenter's checkpoints are
 calibrated (softmax = probability), so it searches a softmax probability threshold in [0.3, 0.9999],
 log-uniform in 1 - threshold (Optuna parameter ``threshold_complement``): out of its training domain
 a segmenter is often confidently wrong (paper scored 0.9997 as a contaminant), and what separates
-its picks then is the number of nines; the oracle (the ground truth, score 1 everywhere) has no
-threshold to search.
+its picks then is the number of nines; a segmenter without scores (the oracle: the ground truth, score
+1 everywhere; ``SegmenterKind.scores``) has no threshold to search. The chosen point is written as a
+values file (``best_params_fpr<F>.yaml``: dotted Scenario paths and their values), which ``sim trials
+--segmenter-values NAME=FILE`` applies.
 
 Held-out check (``holdout_seed``): the chosen parameters and the defaults (the base parameters, which
 are the cell's defaults unless given) run on another protocol seed's scenes (``OUT/holdout/seed_K``),
@@ -47,28 +51,29 @@ import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from drake_systems.scenario import Scenario, compose_scenario, save_values
 from drake_systems.trials.batch import RESULTS, run_batch
 from drake_systems.trials.executors import make_executor
 from drake_systems.trials.metrics import paired_comparison, segmenter_summary
 from drake_systems.trials.protocol import build_protocol
 from drake_systems.trials.runner import TrialRunner
 from wastegan.atomic import save_figure, write_json
-from wastegan.grasp.params import GraspParams
 from wastegan.locking import folder_lock
 
-# name -> (low, high, log scale): the fields every segmenter searches.
+# Scenario path -> (low, high, log scale): what every segmenter searches.
 SEARCH_SPACE: dict[str, tuple[float, float, bool]] = {
-    # the radius sizes the physical cup too; above 25 mm the IK's approach cone would tilt the lip open
-    # past the seal tolerance (SortingCellConfig refuses such a cup)
-    "cup_radius_m": (0.008, 0.025, False),
-    "min_area_px": (10, 400, True),
-    "approach_offset_m": (0.03, 0.15, False),
-    "descend_offset_m": (0.0, 0.03, False),
+    # the cup's own radius (erosion, seal model and collision geometry all read it); above 25 mm the IK's
+    # approach cone would tilt the lip open past the seal tolerance (SortingCellConfig refuses such a cup)
+    "cell.suction.radius": (0.008, 0.025, False),
+    "grasp.min_area_px": (10, 400, True),
+    "grasp.approach_offset_m": (0.03, 0.15, False),
+    "grasp.descend_offset_m": (0.0, 0.03, False),
 }
+THRESHOLD = "grasp.threshold"  # searched as a softmax probability, drawn as its complement (below)
 # A learned segmenter's softmax is calibrated (a probability): its threshold is searched in this range,
 # log-uniformly in 1 - threshold (as many proposals in 0.99..0.999 as in 0.9..0.99).
 SOFTMAX_THRESHOLD = (0.3, 0.9999)
@@ -80,43 +85,47 @@ FORMAT = 2  # of the study's setup record; studies of the single-objective versi
 
 log = logging.getLogger(__name__)
 
+if TYPE_CHECKING:
+    from wastegan.grasp.params import GraspParams
 
-def search_space(segmenter: str) -> dict[str, tuple[float, float, bool]]:
-    """The searched fields for ``segmenter`` ("oracle" or a checkpoint): the common ones, plus a softmax
-    probability threshold for a learned segmenter (the oracle's score is 1 everywhere): the region threshold
-    under region decisions, the point threshold under ``decision: point``."""
+
+def search_space(scores: bool) -> dict[str, tuple[float, float, bool]]:
+    """The searched Scenario paths: the common ones, plus a softmax probability threshold for a segmenter
+    whose logits are scores (``scores``; the oracle's score is 1 everywhere): the region threshold under
+    region decisions, the point threshold under ``decision: point``."""
     space = dict(SEARCH_SPACE)
-    if segmenter != "oracle":
-        space["threshold"] = (*SOFTMAX_THRESHOLD, True)  # log scale in 1 - threshold
+    if scores:
+        space[THRESHOLD] = (*SOFTMAX_THRESHOLD, True)  # log scale in 1 - threshold
     return space
 
 
-def suggest_params(trial, base: GraspParams, space: dict[str, tuple[float, float, bool]]) -> GraspParams:
-    """Draw one ``GraspParams`` from ``space`` (fields outside it keep ``base``'s values)."""
-    changes: dict[str, Any] = {}
-    for name, (low, high, log_scale) in space.items():
-        if name == "threshold":  # a probability: drawn as its complement, 1 - threshold
+def suggest_values(trial, base: Scenario, space: dict[str, tuple[float, float, bool]]) -> dict[str, Any]:
+    """Draw one set of values for the paths of ``space`` (everything else keeps ``base``'s)."""
+    values: dict[str, Any] = {}
+    for path, (low, high, log_scale) in space.items():
+        if path == THRESHOLD:  # a probability: drawn as its complement, 1 - threshold
             complement = trial.suggest_float("threshold_complement", 1.0 - high, 1.0 - low, log=log_scale)
             # with region decisions (the default) the region threshold is the one in force: the search
             # replaces the segmenter's stored operating point with each proposal
-            changes["region_threshold" if base.decision == "region" else "threshold"] = 1.0 - complement
-            changes["score_type"] = "softmax"
-        elif isinstance(getattr(base, name), int):
-            changes[name] = trial.suggest_int(name, int(low), int(high), log=log_scale)
+            values["grasp.region_threshold" if base.grasp.decision == "region" else THRESHOLD] = 1.0 - complement
+            values["grasp.score_type"] = "softmax"
+        elif isinstance(base.value(path), int):
+            values[path] = trial.suggest_int(path, int(low), int(high), log=log_scale)
         else:
-            changes[name] = trial.suggest_float(name, low, high, log=log_scale)
-    return base.replace(**changes)
+            values[path] = trial.suggest_float(path, low, high, log=log_scale)
+    return values
 
 
-def params_hash(params: GraspParams) -> str:
-    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+def values_hash(values: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def default_runner_factory(segmenter: str, cell_config: str | None) -> Callable[[GraspParams], TrialRunner]:
+def default_runner_factory(base: Scenario) -> Callable[[dict[str, Any]], TrialRunner]:
+    """Proposed values -> the runner of ``base`` with them set."""
     from drake_systems.trials.cell_runner import CellTrialRunner
 
-    def factory(params: GraspParams) -> TrialRunner:
-        return CellTrialRunner(segmenter=segmenter, cell_config=cell_config, grasp_params=params.to_dict())
+    def factory(values: dict[str, Any]) -> TrialRunner:
+        return CellTrialRunner(base.with_values(values, "tuning proposal"), name="tuned")
 
     return factory
 
@@ -244,7 +253,8 @@ def tune(
     base_params: GraspParams | None = None,
     cell_config: str | None = None,
     storage: str | None = None,
-    runner_factory: Callable[[GraspParams], TrialRunner] | None = None,
+    scenario: Scenario | None = None,
+    runner_factory: Callable[[dict[str, Any]], TrialRunner] | None = None,
     progress: bool = True,
     n_startup_trials: int = DEFAULT_STARTUP_TRIALS,
     holdout_seed: int | None = None,
@@ -255,10 +265,13 @@ def tune(
     ``max_fpr``; optionally check it on held-out scenes.
 
     Writes OUT/study.db (unless ``storage`` names another Optuna storage URL), OUT/tradeoff.png,
-    OUT/tune_summary.json and, when a trial meets ``max_fpr``, OUT/best_params_fpr<max_fpr>.yaml (one file per
-    limit asked for); returns the summary.
-    ``runner_factory`` maps a ``GraspParams`` to a trial runner (default: the sorting cell with
-    ``segmenter``; its checkpoint is loaded here first, so a bad file fails before anything is written).
+    OUT/tune_summary.json and, when a trial meets ``max_fpr``, OUT/best_params_fpr<max_fpr>.yaml (the chosen
+    values, one file per limit asked for); returns the summary. The base Scenario is ``segmenter`` (a
+    checkpoint path or a registered kind such as ``oracle``) in ``scenario`` (None: ``Scenario()``), its
+    cell replaced by ``cell_config`` and its grasp parameters by ``base_params`` where given.
+    ``runner_factory`` maps proposed values (Scenario path -> value) to a trial runner (default: the base
+    Scenario with them set; its checkpoint is loaded here first, so a bad file fails before anything is
+    written).
     Raises ``BatchFailed`` when a trial's batch ran nothing to its end (the study stops; that trial is
     failed and its slot runs again next time).
     """
@@ -278,16 +291,13 @@ def tune(
         holdout_protocol = build_protocol(runs_per_trial if holdout_runs is None else holdout_runs,
                                           paper_only_runs if holdout_paper_only_runs is None
                                           else holdout_paper_only_runs, holdout_seed)
-    base = base_params or _cell_default_params(cell_config)
+    base = compose_scenario(scenario, cell_config=cell_config, grasp=base_params, segmenter=segmenter)
     if runner_factory is None:
-        from drake_systems.trials.cell_runner import CellTrialRunner
-
-        # Every trial's runner differs only in its grasp params: validate once, here, before writing.
-        CellTrialRunner(segmenter=segmenter, cell_config=cell_config, grasp_params=base.to_dict()).validate()
-        factory = default_runner_factory(segmenter, cell_config)
+        base.check()  # every trial's runner differs only in the proposed values: load once, here, before writing
+        factory = default_runner_factory(base)
     else:
         factory = runner_factory
-    space = search_space(segmenter)
+    space = search_space(base.segmenter.scores)
 
     out = Path(out)
     with folder_lock(out):
@@ -300,7 +310,7 @@ def tune(
             "cell_config": cell_config,
             "cell_config_sha256": _file_digest(cell_config),
             "protocol": {"runs": runs_per_trial, "paper_only_runs": paper_only_runs, "seed": seed},
-            "base_params": base.to_dict(),
+            "base_scenario": base.to_dict(),
             "search_space": {k: list(v) for k, v in space.items()},
             "sampler": {"name": "SlotSeededTPE", "seed": seed, "n_startup_trials": n_startup_trials},
             "incomplete": INCOMPLETE,
@@ -322,23 +332,15 @@ def tune(
     return summary
 
 
-def _cell_default_params(cell_config: str | None) -> GraspParams:
-    """The parameters a cell uses untuned: its default, sized to its suction cup."""
-    from drake_systems.cell_config import SortingCellConfig
-
-    config = SortingCellConfig.from_yaml(cell_config) if cell_config else SortingCellConfig()
-    return config.default_grasp_params()
-
-
 def _file_digest(path: str | None) -> str | None:
-    if path is None or path == "oracle" or not Path(path).is_file():
+    if path is None or not Path(path).is_file():  # a registered kind (oracle), or no file
         return None
     from wastegan.hashing import file_sha256
 
     return file_sha256(path)
 
 
-def _optimize(study, n_trials: int, out: Path, protocol, base: GraspParams, space, factory, seed: int,
+def _optimize(study, n_trials: int, out: Path, protocol, base: Scenario, space, factory, seed: int,
               progress: bool, executor_args: dict[str, Any]) -> int:
     """Run trials until the study holds ``n_trials`` completed ones; returns how many were run now."""
     from optuna.trial import TrialState
@@ -353,13 +355,16 @@ def _optimize(study, n_trials: int, out: Path, protocol, base: GraspParams, spac
 
         def objective(trial) -> tuple[float, float]:
             trial.set_user_attr("slot", study.sampler.slot(trial.number))
-            params = suggest_params(trial, base, space)
-            batch_dir = out / "batches" / params_hash(params)
-            trial.set_user_attr("grasp_params", params.to_dict())
+            values = suggest_values(trial, base, space)
+            batch_dir = out / "batches" / values_hash(values)
+            trial.set_user_attr("values", values)
+            trial.set_user_attr("grasp_params", base.with_values(values).grasp.to_dict())
             trial.set_user_attr("batch", str(batch_dir.relative_to(out)))
             started = time.monotonic()
-            rows = run_batch({"tuned": factory(params)}, protocol, batch_dir, ex, seed=seed, thumbnails=False,
-                             progress=progress, validate=False)
+            # the overall counter: which of the study's trials this batch is
+            label = f"tuning trial {complete() + 1}/{n_trials}"
+            rows = run_batch({"tuned": factory(values)}, protocol, batch_dir, ex, seed=seed, thumbnails=False,
+                             progress=progress, validate=False, label=label)
             s = segmenter_summary(rows, incomplete=INCOMPLETE)
             for key in ("a_c", "a_g", "fpr"):
                 trial.set_user_attr(key, s[key])
@@ -392,6 +397,7 @@ def trial_rows(study) -> list[dict[str, Any]]:
             "n_error": a.get("n_error", 0),
             "n_timeout": a.get("n_timeout", 0),
             "params": dict(t.params),
+            "values": a["values"],
             "grasp_params": a["grasp_params"],
             "batch": a["batch"],
             "runs": a.get("runs", []),
@@ -431,7 +437,7 @@ def write_tuning_outputs(study, out: Path, max_fpr: float) -> dict[str, Any]:
     best_file = out / best_params_name(max_fpr)  # one file per --max-fpr: another query does not overwrite it
     warnings = []
     if best is not None:
-        GraspParams(**_as_params(best["grasp_params"])).to_yaml(best_file)
+        save_values(best["values"], best_file)
         if best["a_g"] <= 0:
             warnings.append(f"the chosen point never sorts a contaminant (A_G 0 at FPR {best['fpr']:.3f}): with "
                             f"{len(rows)} trials no point with A_G > 0 meets FPR <= {max_fpr:g}; run more --trials "
@@ -466,21 +472,14 @@ def best_params_name(max_fpr: float) -> str:
     return f"best_params_fpr{max_fpr:g}.yaml"
 
 
-def _as_params(data: dict[str, Any]) -> dict[str, Any]:
-    data = dict(data)
-    if isinstance(data.get("classes"), list):
-        data["classes"] = tuple(data["classes"])
-    return data
-
-
-def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol, holdout_seed: int, out: Path,
+def holdout_check(summary: dict[str, Any], base: Scenario, factory, protocol, holdout_seed: int, out: Path,
                   progress: bool, executor_args: dict[str, Any]) -> dict[str, Any]:
-    """The chosen parameters and the defaults on the held-out protocol seed (a resumable batch)."""
-    runners = {"default": factory(base)}
+    """The chosen values and the base Scenario's on the held-out protocol seed (a resumable batch)."""
+    runners = {"default": factory({})}
     chosen = None
     if summary["best"] is not None:
-        chosen = GraspParams(**_as_params(summary["best"]["grasp_params"]))
-        runners[f"tuned_{params_hash(chosen)}"] = factory(chosen)
+        chosen = summary["best"]["values"]
+        runners[f"tuned_{values_hash(chosen)}"] = factory(chosen)
     batch_dir = out / "holdout" / f"seed_{holdout_seed}"
     recorded = len(_raw_lines(batch_dir / RESULTS))
     with make_executor(executor_args.pop("kind"), **executor_args) as ex:
@@ -494,11 +493,11 @@ def holdout_check(summary: dict[str, Any], base: GraspParams, factory, protocol,
         "batch": str(batch_dir.relative_to(out)),
         "simulated_runs": len(_raw_lines(batch_dir / RESULTS)) - recorded,  # 0: all were recorded already
         "incomplete_runs": INCOMPLETE,
-        "default": _holdout_entry(by_name["default"], base),
+        "default": _holdout_entry(by_name["default"], {}),
         "tuned": None,
     }
     if chosen is not None:
-        tuned_rows = by_name[f"tuned_{params_hash(chosen)}"]
+        tuned_rows = by_name[f"tuned_{values_hash(chosen)}"]
         result["tuned"] = {**_holdout_entry(tuned_rows, chosen), "trial": summary["best"]["number"]}
         result["tuned_vs_default"] = {m: paired_comparison(tuned_rows, by_name["default"], m, INCOMPLETE)
                                       for m in ("a_g", "fpr")}
@@ -509,10 +508,10 @@ def _raw_lines(path: Path) -> list[bytes]:
     return [line for line in path.read_bytes().splitlines() if line.strip()] if path.is_file() else []
 
 
-def _holdout_entry(rows: list[dict[str, Any]], params: GraspParams) -> dict[str, Any]:
+def _holdout_entry(rows: list[dict[str, Any]], values: dict[str, Any]) -> dict[str, Any]:
     s = segmenter_summary(rows, incomplete=INCOMPLETE)
     return {"a_c": s["a_c"], "a_g": s["a_g"], "fpr": s["fpr"], "n_error": s["n_error"], "n_timeout": s["n_timeout"],
-            "grasp_params": params.to_dict()}
+            "values": values}
 
 
 def tradeoff_plot(summary: dict[str, Any], path: Path) -> None:
@@ -526,9 +525,18 @@ def tradeoff_plot(summary: dict[str, Any], path: Path) -> None:
     rows, best, max_fpr = summary["trials"], summary["best"], summary["max_fpr"]
     front_ids = set(summary["front"])
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    others = [(r["fpr"], r["a_g"]) for r in rows if r["number"] not in front_ids]
+    # trials often land on the same (FPR, A_G) point on a small protocol: one marker per point, sized by
+    # its count and labelled "xN", so stacked trials stay visible
+    counts: dict[tuple[float, float], int] = {}
+    for r in rows:
+        counts[(r["fpr"], r["a_g"])] = counts.get((r["fpr"], r["a_g"]), 0) + 1
+    others = sorted({(r["fpr"], r["a_g"]) for r in rows if r["number"] not in front_ids})
     if others:
-        ax.scatter(*zip(*others, strict=True), c="tab:gray", alpha=0.6, label="trial")
+        ax.scatter(*zip(*others, strict=True), s=[30 + 25 * (counts[p] - 1) for p in others], c="tab:gray",
+                   alpha=0.6, label="trial (size: trials on the point)")
+    for (fpr, a_g), n in counts.items():
+        if n > 1:
+            ax.annotate(f"x{n}", (fpr, a_g), textcoords="offset points", xytext=(6, -10), fontsize=7)
     front = sorted((r["fpr"], r["a_g"]) for r in rows if r["number"] in front_ids)
     ax.plot(*zip(*front, strict=True), "o-", c="tab:blue", drawstyle="steps-post", label="Pareto front")
     if best is not None:

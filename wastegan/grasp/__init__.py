@@ -6,6 +6,15 @@
     picture = draw_overlay(rgb, labels, result)
 """
 
+from wastegan.grasp.choosers import (
+    GRASP_CHOOSERS,
+    ErosionChooser,
+    GraspChooser,
+    RankedRegions,
+    RegionCandidate,
+    SealChooser,
+    register_grasp_chooser,
+)
 from wastegan.grasp.overlay import draw_overlay
 from wastegan.grasp.params import GraspParams
 from wastegan.grasp.select import (
@@ -27,6 +36,8 @@ from wastegan.grasp.select import (
 from wastegan.grasp.workspace import Workspace
 
 __all__ = [
+    "GRASP_CHOOSERS", "ErosionChooser", "GraspChooser", "RankedRegions", "RegionCandidate", "SealChooser",
+    "register_grasp_chooser",
     "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_SEALABLE", "NO_VALID_DEPTH", "OUTSIDE_WORKSPACE",
     "REASONS", "TOO_SMALL", "TOO_TILTED", "Candidate", "ErodedRegion", "GraspParams", "GraspResult",
     "SuctionGrasp", "Workspace", "draw_overlay", "select_grasps",

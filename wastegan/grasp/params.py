@@ -13,12 +13,16 @@ from numbers import Integral, Real
 from typing import Any
 
 from wastegan.classes import CONTAMINANTS, NUM_CLASSES
-from wastegan.config import load_yaml, save_yaml, to_dict
+from wastegan.config import ConfigError, load_yaml, save_yaml, to_dict
+from wastegan.grasp.choosers import GRASP_CHOOSERS
+
+# keys of former grasp configs whose number now has one owner elsewhere
+MOVED_KEYS = {"cup_radius_m": "suction.radius in the cell config (the cup's own radius; sim tune searches "
+                              "cell.suction.radius)"}
 
 SCORE_TYPES = ("softmax", "logit")
 METHODS = ("fast", "reference")
-CHOICES = ("erosion", "seal")
-DEFAULT_CUP_RADIUS_M = 0.015  # the suction cup's lip radius unless a cell config says otherwise (its one owner)
+DEFAULT_CUP_RADIUS_M = 0.015  # the suction cup's lip radius by default (SuctionParams.radius defaults to it)
 DECISIONS = ("region", "point")
 THINNING_KERNELS = ("square", "cross")
 
@@ -27,11 +31,9 @@ THINNING_KERNELS = ("square", "cross")
 class GraspParams:
     """Parameters of suction grasp-point selection.
 
-    cup_radius_m       suction-cup radius; the class mask is eroded by a disk of this radius in pixels,
-                       r_px = f * cup_radius_m / z, with z the median valid depth over the object. None (the
-                       default): the cup of the cell these parameters run in (its ``suction.radius``, which
-                       the cell fills in), or ``DEFAULT_CUP_RADIUS_M`` outside a cell. A value given here
-                       sizes the cell's physical cup too (``sim tune`` searches it so).
+    (The suction cup's radius, by which the class mask is eroded, r_px = f * r / z, is not a grasp parameter:
+    its one owner is the cup, ``suction.radius`` in the cell config, which ``select_grasps`` is given;
+    ``DEFAULT_CUP_RADIUS_M`` outside a cell.)
     score_type         "softmax" (probability of the object's class at the point) or "logit" (raw logit).
     threshold          points scoring below this are dropped (a probability for softmax, a logit otherwise).
     min_area_px        connected components with fewer pixels are ignored (segmentation specks).
@@ -47,9 +49,11 @@ class GraspParams:
     fallback_radius_px cup radius in pixels used when there is no camera model at all.
     approach_offset_m  pre-grasp stand-off along the surface normal (used by the planner).
     descend_offset_m   how far the planner pushes past the surface point along the approach direction.
-    choice             "erosion" (the paper's rule: the point deepest inside each eroded region) or
-                       "seal" (``wastegan.grasp.seal``: sample points across the eroded regions and take
-                       the one with the best predicted seal; needs depth, a camera and the cup's SealModel).
+    choice             the grasp chooser (``wastegan.grasp.choosers.GRASP_CHOOSERS``): "erosion" (the paper's
+                       rule: the point deepest inside each eroded region), "seal" (``wastegan.grasp.seal``:
+                       sample points across the eroded regions and take the one with the best predicted seal;
+                       needs depth, a camera and the cup's SealModel) or one registered with
+                       ``register_grasp_chooser``.
     seal_candidates    with choice "seal": how many sampled points per region are scored.
     max_approach_tilt_deg  with choice "seal": points whose surface normal is tilted further than this
                        from the vertical are rejected (near-horizontal approaches on walls and edges).
@@ -73,7 +77,6 @@ class GraspParams:
     wall_margin_m      the gate's inset from the bin walls (metres).
     """
 
-    cup_radius_m: float | None = None
     score_type: str = "softmax"
     threshold: float = 0.5
     min_area_px: int = 50
@@ -101,8 +104,6 @@ class GraspParams:
         # Normalise YAML/CLI spellings (lists, ints for floats) before checking.
         if isinstance(self.classes, (list, tuple)):
             object.__setattr__(self, "classes", tuple(self.classes))
-        if self.cup_radius_m is not None:
-            _positive(self, "cup_radius_m")
         _choice(self, "score_type", SCORE_TYPES)
         _finite(self, "threshold")
         if self.score_type == "softmax" and not 0.0 <= float(self.threshold) <= 1.0:
@@ -128,7 +129,7 @@ class GraspParams:
         _finite(self, "fallback_radius_px", minimum=0.0)
         _finite(self, "approach_offset_m", minimum=0.0)
         _finite(self, "descend_offset_m", minimum=0.0)
-        _choice(self, "choice", CHOICES)
+        _choice(self, "choice", tuple(GRASP_CHOOSERS))
         _integer(self, "seal_candidates", minimum=1)
         _finite(self, "max_approach_tilt_deg", minimum=0.0)
         if not float(self.max_approach_tilt_deg) <= 90.0:
@@ -146,8 +147,6 @@ class GraspParams:
             _bad(self, "workspace_gate", "true or false")
         _finite(self, "min_height_m", minimum=0.0)
         _finite(self, "wall_margin_m", minimum=0.0)
-        if self.cup_radius_m is not None:
-            object.__setattr__(self, "cup_radius_m", float(self.cup_radius_m))
         for name in ("threshold", "nominal_depth_m", "fallback_radius_px",
                      "approach_offset_m", "descend_offset_m", "max_approach_tilt_deg", "seal_min_valid_share",
                      "min_height_m", "wall_margin_m"):
@@ -155,7 +154,13 @@ class GraspParams:
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> GraspParams:
-        return load_yaml(cls, path, overrides)
+        try:
+            return load_yaml(cls, path, overrides)
+        except ConfigError as err:
+            moved = [f"{key} is now {where}" for key, where in MOVED_KEYS.items() if f"{key}: unknown key" in str(err)]
+            if moved:
+                raise ConfigError(f"{err} ({'; '.join(moved)})") from None
+            raise
 
     def to_yaml(self, path: str | os.PathLike) -> None:
         save_yaml(self, path)
@@ -165,11 +170,6 @@ class GraspParams:
 
     def replace(self, **changes: Any) -> GraspParams:
         return dataclasses.replace(self, **changes)
-
-    @property
-    def cup_radius(self) -> float:
-        """The cup radius in force: ``cup_radius_m``, else ``DEFAULT_CUP_RADIUS_M``."""
-        return DEFAULT_CUP_RADIUS_M if self.cup_radius_m is None else self.cup_radius_m
 
     @property
     def region_score_threshold(self) -> float:
