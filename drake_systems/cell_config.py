@@ -16,15 +16,13 @@ import os
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from drake_systems.depth_model import DEPTH_MODELS, KinectV2Params
 from drake_systems.ik import IkOptions
 from drake_systems.planner import PlannerParams
 from drake_systems.suction import SuctionParams
 from drake_systems.ur5 import Ur5Gains
 from wastegan.classes import CONTAMINANTS
-from wastegan.config import from_dict, load_yaml, save_yaml, to_dict
+from wastegan.config import from_dict, load_yaml, read_yaml, save_yaml, to_dict
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 # keys of former cell configs whose number now has one owner elsewhere
@@ -153,7 +151,7 @@ class SortingCellConfig:
         if not path.is_file():
             choices = sorted(p.stem[len("scenario_"):] for p in PRESET_DIR.glob("scenario_*.yaml"))
             raise ValueError(f"unknown cell preset {name!r}; expected one of {', '.join(choices)}")
-        return from_dict(cls, (yaml.safe_load(path.read_text()) or {}).get("cell", {}), f"{path}: cell")
+        return from_dict(cls, read_yaml(path).get("cell", {}), f"{path}: cell")
 
     def save(self, path: str | os.PathLike) -> None:
         save_yaml(self, path)

@@ -47,7 +47,7 @@ from typing import Any
 from pydrake.systems.framework import System
 
 from drake_systems.cell_config import PRESET_DIR, SortingCellConfig
-from wastegan.config import ConfigError, from_dict, named_in, save_yaml, to_dict
+from wastegan.config import ConfigError, from_dict, named_in, read_yaml, save_yaml, to_dict
 from wastegan.grasp.params import GraspParams
 
 # keys of former configs whose number now has one owner elsewhere in the Scenario
@@ -218,16 +218,7 @@ class Scenario:
     @classmethod
     def load(cls, path: str | os.PathLike, values: Mapping[str, Any] | None = None) -> Scenario:
         """The Scenario in YAML file ``path``, with the dotted ``values`` set (``with_values``)."""
-        import yaml
-
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"scenario file not found: {path}")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: not valid YAML ({err})") from None
-        scenario = cls.from_dict(data, str(path))
+        scenario = cls.from_dict(read_yaml(path, "scenario file"), str(path))
         return scenario.with_values(values, str(path)) if values else scenario
 
     @classmethod
@@ -321,15 +312,7 @@ def save_values(values: Mapping[str, Any], path: str | os.PathLike) -> None:
 def load_values(path: str | os.PathLike, scenario: Scenario | None = None) -> dict[str, Any]:
     """The Scenario values in YAML file ``path`` (dotted path -> value), checked against ``scenario``
     (default: ``Scenario()``): an unknown path or a value its field refuses is an error naming the file."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"scenario values file not found: {path}")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    data = read_yaml(path, "scenario values file")
     if not isinstance(data, dict) or not all(isinstance(k, str) for k in data):
         raise ConfigError(f"{path}: expected a mapping of dotted Scenario paths (e.g. cell.suction.radius) to values")
     (scenario or Scenario()).with_values(data, str(path))

@@ -229,3 +229,57 @@ def test_interrupted_then_resumed_run_writes_the_same_metrics(toy, tmp_path, mon
     assert [r["step"] for r in again] == [4, 8, 12]
     assert without_seconds(again) == without_seconds(straight)
     assert load_checkpoint(run / "checkpoint.pt")["metrics"] == again
+
+
+def test_pair_agreement_is_low_when_mask_and_annotator_agree_and_its_gradient_reaches_both():
+    """L_pair = H(sg p_A, p_M) + H(sg p_M, p_A): smallest where the mask says what the annotator reads, and
+    its gradient reaches the generated image (through the frozen annotator) and the mask, never the annotator."""
+    from types import SimpleNamespace
+
+    from wastegan.gan.losses import PairAgreementLoss
+
+    torch.manual_seed(0)
+    net = torch.nn.Conv2d(3, 5, 1)  # an annotator reading a class from the colour
+
+    annotator = SimpleNamespace(model=net, mean=(0.5, 0.5, 0.5), std=(0.5, 0.5, 0.5), temperature=1.0)
+    loss = PairAgreementLoss(annotator, torch.device("cpu"))
+    image = torch.rand(2, 3, 8, 8, requires_grad=True)
+    with torch.no_grad():
+        reads = torch.softmax(net((image - 0.5) / 0.5), dim=1)
+    agree, disagree = reads.clone().requires_grad_(True), reads.flip(1).clone().requires_grad_(True)
+    with torch.no_grad():
+        assert loss(image, agree).item() < loss(image, disagree).item()
+    loss(image, disagree).backward()
+    assert image.grad.abs().sum() > 0 and disagree.grad.abs().sum() > 0
+    assert all(p.grad is None and not p.requires_grad for p in net.parameters())
+
+
+def test_a_run_with_pair_agreement_logs_it_and_resumes_bit_for_bit(toy, tmp_path, monkeypatch):
+    segmenter = _random_segmenter(tmp_path / "annotator.pt")
+    cfg = load_preset("tiny", {"model": {"resolution": 16, "scale": 32},
+                               "loss": {"pair_agreement_weight": 1.0, "pair_agreement_segmenter": str(segmenter)},
+                               "train": {"checkpoint_every": 3, "sample_every": 1000, "log_every": 1000}})
+    straight = GanTrainer(cfg, toy, tmp_path / "straight", seed=2, progress=False)
+    straight.train(6)
+    assert np.isfinite(straight.last_losses["g_pair"]) and straight.last_losses["g_pair"] > 0
+    real_step = GanTrainer.train_step
+
+    def crash_at_step_4(self):
+        if self.step == 4:
+            raise KeyboardInterrupt
+        return real_step(self)
+
+    monkeypatch.setattr(GanTrainer, "train_step", crash_at_step_4)
+    with pytest.raises(KeyboardInterrupt):
+        GanTrainer(cfg, toy, tmp_path / "crashed", seed=2, progress=False).train(6)
+    monkeypatch.setattr(GanTrainer, "train_step", real_step)
+    resumed = GanTrainer.resume(tmp_path / "crashed", progress=False)
+    resumed.train(6)
+    for a, b in zip(straight.g.state_dict().values(), resumed.g.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="trained at scale 32, the GAN's patches are at model.scale 64"):
+        GanTrainer(load_preset("tiny", {"model": {"resolution": 16, "scale": 64}, "loss": {
+            "pair_agreement_weight": 1.0, "pair_agreement_segmenter": str(segmenter)}}), toy, tmp_path / "x",
+            progress=False)
+    with pytest.raises(ValueError, match="needs loss.pair_agreement_segmenter"):
+        load_preset("tiny", {"loss": {"pair_agreement_weight": 1.0}}).validate()

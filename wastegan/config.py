@@ -133,14 +133,20 @@ def named_in(source: str | os.PathLike, check: typing.Callable[[], T]) -> T:
         raise ConfigError(message if str(source) in message else f"{source}: {message}") from None
 
 
-def load_yaml(cls: type[T], path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> T:
+def read_yaml(path: str | os.PathLike, what: str = "config file") -> Any:
+    """The YAML document in ``path`` (an empty file: ``{}``); FileNotFoundError naming ``what``, or one
+    ConfigError line for text that is not YAML."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"config file not found: {path}")
+        raise FileNotFoundError(f"{what} not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        return yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
-        raise ValueError(f"{path}: not valid YAML ({err})") from None
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+
+
+def load_yaml(cls: type[T], path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> T:
+    data = read_yaml(path)
     if overrides:
         data = {**data, **overrides}
     return from_dict(cls, data, str(path))

@@ -69,6 +69,10 @@ class LossConfig:
     mask_entropy_weight: float = 0.0  # L_ent: mean softmax entropy of the generated masks (guard.py)
     range_weight: float = 0.0        # L_range: keeps generated pixels in the real images' [-1, 1] (guard.py)
     seg_feature_matching_weight: float = 0.0  # SemanticGAN: L1 between D_seg features of generated and real
+    # L_pair (losses.PairAgreementLoss): agreement of the generated mask with a frozen segmenter trained on real
+    # frames only (its checkpoint: the same scale as model.scale); 0 disables
+    pair_agreement_weight: float = 0.0
+    pair_agreement_segmenter: str | None = None
 
 
 @dataclasses.dataclass
@@ -123,6 +127,10 @@ class GanConfig:
             raise ValueError(f"loss.alpha must be in [0, 1], got {lo.alpha}")
         if t.batch_size < 1:
             raise ValueError(f"train.batch_size must be >= 1, got {t.batch_size}")
+        if lo.pair_agreement_weight < 0 or (lo.pair_agreement_weight > 0 and not lo.pair_agreement_segmenter):
+            raise ValueError("loss.pair_agreement_weight must be >= 0, and > 0 needs loss.pair_agreement_segmenter "
+                             f"(a segmenter checkpoint trained on real frames), got {lo.pair_agreement_weight!r}, "
+                             f"{lo.pair_agreement_segmenter!r}")
         if len(t.betas) != 2:
             raise ValueError(f"train.betas must be two numbers, got {t.betas}")
         return self

@@ -256,3 +256,36 @@ class ImageLabelCorrelationLoss:
         if state["bins"] != self.bins:
             raise ValueError(f"checkpoint L_imc statistics have {state['bins']} bins, config has {self.bins}")
         self.real_joint, self.fake_joint = state["real_joint"], state["fake_joint"]
+
+
+class PairAgreementLoss:
+    """L_pair: the generated mask and what a frozen annotator, a segmenter trained on real frames only, reads
+    in the generated image agree, pixel by pixel:
+
+        L_pair = mean_pixels [ H(sg(p_A), p_M) + H(sg(p_M), p_A) ],    H(p, q) = -sum_c p_c log q_c,
+
+    with p_M the generated mask's class probabilities, p_A = softmax(A(x) / T) the annotator's on the generated
+    image x (its own normalisation and calibrated temperature T) and sg a stopped gradient: the first term pulls
+    the mask toward what the image shows, the second the image toward showing the mask. The annotator is never
+    trained here; its gradient only reaches the generator. Pair agreement measured with the same network
+    would be true by construction, so it is reported with another one (``gan quality --pair-consistency``
+    names its segmenter)."""
+
+    def __init__(self, segmenter, device: torch.device):
+        from wastegan.seg.infer import normalize
+
+        self.segmenter = segmenter
+        self.model = segmenter.model.to(device).eval()
+        for parameter in self.model.parameters():
+            parameter.requires_grad_(False)
+        self._normalize = normalize
+        self.path = str(getattr(segmenter, "path", ""))
+
+    def __call__(self, fake01: torch.Tensor, fake_probs: torch.Tensor) -> torch.Tensor:
+        seg = self.segmenter
+        logits = self.model(self._normalize(fake01, seg.mean, seg.std)) / seg.temperature
+        log_a = torch.log_softmax(logits.float(), dim=1)
+        log_m = torch.log(fake_probs.clamp_min(1e-6))
+        mask_follows_image = -(log_a.exp().detach() * log_m).sum(dim=1).mean()
+        image_shows_mask = -(fake_probs.detach() * log_a).sum(dim=1).mean()
+        return mask_follows_image + image_shows_mask

@@ -6,7 +6,7 @@ Each step:
   2. D step: D_rgb on images and D_seg on image ⊕ mask, both with cADV (k) or the non-saturating loss,
      optional (lazy) R1 and DiffAugment;
   3. G step on the same x_G against the updated discriminators:
-         L_G = L_h + w_p L_p + w_s L_s + w_imc L_imc [+ w_share L_share] [+ w_fm L_fm(D_seg)],
+         L_G = L_h + w_p L_p + w_s L_s + w_imc L_imc [+ w_share L_share] [+ w_fm L_fm(D_seg)] [+ w_pair L_pair],
      L_h = w_rgb L_h(D_rgb) + w_seg L_h(D_seg) (unbalanced hinge, alpha; or non-saturating); in the
      SemanticGAN baseline D_seg's gradient does not reach the image branch;
   4. update the EMA generator used for sampling (fixed decay, or a half-life in images with ramp-up).
@@ -61,6 +61,7 @@ from wastegan.gan.generator import Generator, build_generator
 from wastegan.gan.guard import ClassShareAnchor, mask_entropy, range_loss, straight_through_one_hot
 from wastegan.gan.losses import (
     ImageLabelCorrelationLoss,
+    PairAgreementLoss,
     build_perceptual_backbone,
     cadv_loss,
     feature_statistics_distance,
@@ -197,6 +198,15 @@ class GanTrainer:
         else:
             self.perceptual_backbone, self.perceptual_net = "none", None
             self.perceptual_note = "L_p: off (perceptual_weight 0)"
+        self.pair_agreement = None
+        if lo.pair_agreement_weight > 0:
+            from wastegan.seg import Segmenter
+
+            annotator = Segmenter.load(lo.pair_agreement_segmenter, self.device)
+            if annotator.scale != m.scale:
+                raise ValueError(f"loss.pair_agreement_segmenter {lo.pair_agreement_segmenter}: trained at scale "
+                                 f"{annotator.scale}, the GAN's patches are at model.scale {m.scale}")
+            self.pair_agreement = PairAgreementLoss(annotator, self.device)
         self.step = 0
         self.history: list[dict] = []
         self.last_losses: dict[str, float] = {}
@@ -476,6 +486,10 @@ class GanTrainer:
             loss_range = range_loss(fake_img)
             terms["g_range"] = loss_range
             loss_g = loss_g + lo.range_weight * loss_range
+        if self.pair_agreement is not None:
+            loss_pair = self.pair_agreement(fake01, fake_probs)
+            terms["g_pair"] = loss_pair
+            loss_g = loss_g + lo.pair_agreement_weight * loss_pair
         if lo.seg_feature_matching_weight > 0:
             # SemanticGAN's form: element-wise L1 between the D_seg features of the generated and the real
             # batch (unpaired samples), averaged over the layers.

@@ -17,7 +17,7 @@ from wastegan.grasp.choosers import (
 )
 from wastegan.grasp.overlay import draw_overlay
 from wastegan.grasp.params import GraspParams
-from wastegan.grasp.select import (
+from wastegan.grasp.result import (
     BELOW_THRESHOLD,
     INVALID_INPUT,
     NO_CONTAMINANT,
@@ -31,8 +31,8 @@ from wastegan.grasp.select import (
     ErodedRegion,
     GraspResult,
     SuctionGrasp,
-    select_grasps,
 )
+from wastegan.grasp.select import select_grasps
 from wastegan.grasp.workspace import Workspace
 
 __all__ = [

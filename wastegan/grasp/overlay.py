@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 
 from wastegan.classes import BACKGROUND, colorize_mask
-from wastegan.grasp.select import GraspResult
+from wastegan.grasp.result import GraspResult
 
 MASK_ALPHA = 0.5
 BACKGROUND_ALPHA = 0.15  # the belt/paper keeps most of its look, contaminants stand out

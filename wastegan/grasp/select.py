@@ -43,29 +43,17 @@ from wastegan.grasp.erosion import reference_cluster_points
 from wastegan.grasp.fast import fast_cluster_points
 from wastegan.grasp.params import DEFAULT_CUP_RADIUS_M, GraspParams
 from wastegan.grasp.result import (
-    BELOW_THRESHOLD,
     INVALID_INPUT,
     NO_CONTAMINANT,
-    NO_SEALABLE,
-    NO_VALID_DEPTH,
     OUTSIDE_WORKSPACE,
-    REASONS,
-    TOO_SMALL,
-    TOO_TILTED,
     Candidate,
     ErodedRegion,
     GraspResult,
-    SuctionGrasp,
     no_grasp,
-    tilt_deg,
 )
 from wastegan.grasp.workspace import Workspace
 
-__all__ = [
-    "BELOW_THRESHOLD", "INVALID_INPUT", "NO_CONTAMINANT", "NO_SEALABLE", "NO_VALID_DEPTH", "OUTSIDE_WORKSPACE",
-    "REASONS", "TOO_SMALL", "TOO_TILTED", "Candidate", "ErodedRegion", "GraspChooser", "GraspResult",
-    "SuctionGrasp", "decide_region", "region_labels", "select_grasps", "tilt_deg",
-]
+__all__ = ["GraspChooser", "decide_region", "region_labels", "select_grasps"]
 
 def _check_inputs(labels: Any, logits: Any, depth: Any, camera: Any, params: GraspParams) -> str | None:
     """A description of what is wrong with the inputs, or None."""
