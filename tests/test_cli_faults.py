@@ -264,17 +264,20 @@ def _file_size_limit(limit: int):
     return apply
 
 
-@pytest.mark.parametrize("command", ["seg_train", "data_stats_plot", "grasp_predict"])
+@pytest.mark.parametrize("command", ["seg_train", "data_stats_plot", "grasp_predict", "data_render"])
 def test_the_file_size_limit_is_an_error_line_and_leaves_no_partial_file(files, tmp_path, command):
     """Under ``ulimit -f`` every write past the limit fails with EFBIG (Python ignores SIGXFSZ): a
-    checkpoint through torch, a figure through matplotlib, an overlay PNG through OpenCV."""
+    checkpoint through torch, a figure through matplotlib, an overlay PNG through OpenCV, a rendered
+    frame's records."""
     out = tmp_path / "out"
     args = {"seg_train": ["seg", "train", "--real", files["data"], "--preset", "tiny", "--epochs", "1", "--out", out],
             "data_stats_plot": ["data", "stats", files["data"], "--plot", out / "stats.png"],
             "grasp_predict": ["grasp", "predict", "--checkpoint", "oracle", "--image",
                               files["data"] / "test/data/test_0000.png", "--labels",
-                              files["data"] / "test/sem_seg/test_0000.png", "--out", out / "overlay.png"]}[command]
-    limit = {"seg_train": 4096, "data_stats_plot": 2048, "grasp_predict": 256}[command]
+                              files["data"] / "test/sem_seg/test_0000.png", "--out", out / "overlay.png"],
+            "data_render": ["data", "render", "--domain", "plant", "--split", "train", "--n", "1", "--width", "64",
+                            "--height", "48", "--out", out]}[command]
+    limit = {"seg_train": 4096, "data_stats_plot": 2048, "grasp_predict": 256, "data_render": 1024}[command]
     result = subprocess.run([sys.executable, "-m", "wastegan_cli", *map(str, args)], capture_output=True, text=True,
                             preexec_fn=_file_size_limit(limit), timeout=600)
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
