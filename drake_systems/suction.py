@@ -249,6 +249,16 @@ class SuctionReading:
     tilt_deg: float = math.nan  # tilt of the plane through the lip distances to the lip (deg)
 
 
+@dataclasses.dataclass
+class SuctionMemory:
+    """What the suction model carries from one plant step to the next, kept per Context (a cache entry
+    with no prerequisites that each Context allocates for itself), never on the System: the last lip
+    contact while the lip stays on its target (``_lip_contact``) and the grip's learned bias (``_grip``)."""
+
+    contact: _LipContact | None = None
+    grip: tuple | None = None  # (target body, time, bias force, bias moment, last corrections)
+
+
 @dataclasses.dataclass(frozen=True)
 class _LipContact:
     """The lip's geometry on its target, in the target body's frame B (rigid: constant while it is held)."""
@@ -301,8 +311,6 @@ class SuctionSystem(LeafSystem):
             self._geometry_body_frame[i] = frame_id
             self._body_geometries[i] = frozenset(geometries)
         self._world_index = int(world.index())
-        self._contact_memo: _LipContact | None = None  # see _lip_contact
-        self._grip_memo = None  # (target body, time, bias force, bias moment, last corrections): see _grip
         # explicit-force stiffness bound per target body (module docstring, item 7)
         h = float(plant.time_step())
         self._max_stiffness = {}
@@ -331,6 +339,9 @@ class SuctionSystem(LeafSystem):
                 com = M.get_com()
                 self._inertia[i] = (np.asarray(com), M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3())
         self._gravity_W = np.asarray(plant.gravity_field().gravity_vector(), float)
+        # the model's memory from step to step, one per Context (SuctionMemory)
+        self._memory = self.DeclareCacheEntry("memory", ValueProducer(
+            allocate=lambda: AbstractValue.Make(SuctionMemory()), calc=lambda c, v: None), {self.nothing_ticket()})
         # One geometric evaluation per context change (= per plant step), shared by all outputs; the
         # forces entry looks at the geometry only while the vacuum is on.
         self._geometry = self.DeclareCacheEntry("lip geometry", ValueProducer(
@@ -351,6 +362,10 @@ class SuctionSystem(LeafSystem):
     @property
     def params(self) -> SuctionParams:
         return self._params
+
+    def memory(self, context) -> SuctionMemory:
+        """This Context's step-to-step memory of the model (``SuctionMemory``)."""
+        return self._memory.Eval(context)
 
     def get_command_input_port(self):
         return self._command
@@ -383,7 +398,7 @@ class SuctionSystem(LeafSystem):
         query = self._query.Eval(context)
         X_WC = query.GetPoseInWorld(self._cup_frame_id)
         X_WT = X_WC @ self._X_CT
-        contact, X_WB = self._lip_contact(query, X_WT)
+        contact, X_WB = self._lip_contact(self.memory(context), query, X_WT)
         if contact is None:
             empty = SuctionReading(center_gap=p.max_gap, contact_distance=p.max_gap)
             return (empty, None) if with_force_terms else empty
@@ -402,7 +417,7 @@ class SuctionSystem(LeafSystem):
         # otherwise ask the query for them again
         return reading, (X_WT, contact.target_frame, points[0], normals[0], contact.deepest, pull, X_WB, X_WC)
 
-    def _lip_contact(self, query, X_WT) -> tuple[_LipContact | None, RigidTransform | None]:
+    def _lip_contact(self, memory: SuctionMemory, query, X_WT) -> tuple[_LipContact | None, RigidTransform | None]:
         """The lip's geometry on its target (None when no target is within ``max_gap``) and the target's pose.
 
         Everything in it depends only on the lip's pose relative to the (rigid) target, so it is memoized
@@ -410,7 +425,7 @@ class SuctionSystem(LeafSystem):
         it, the N + 1 point queries of a step are replaced by a pose comparison (a new query once the lip
         has moved more than ``_MEMO_TOLERANCE`` on the target). The nearest-target search is skipped only
         then, since with the lip on the target nothing else can come between them."""
-        memo = self._contact_memo
+        memo = memory.contact
         if memo is not None:
             X_WB = query.GetPoseInWorld(memo.target_frame) if memo.target_frame is not None else RigidTransform()
             moved = np.abs(X_WB.InvertAndCompose(X_WT).GetAsMatrix34() - memo.X_BT).max(axis=0)
@@ -419,7 +434,7 @@ class SuctionSystem(LeafSystem):
         p_WTo = X_WT.translation()
         center = self._nearest_target(query, p_WTo)
         if center is None:
-            self._contact_memo = None
+            memory.contact = None
             return None, None
         center_distance, target, target_frame, center_result = center
         X_WB = query.GetPoseInWorld(target_frame) if target_frame is not None else RigidTransform()
@@ -440,7 +455,7 @@ class SuctionSystem(LeafSystem):
             tilt=tilt, points_B=(points_W - X_WB.translation()) @ R_WB,
             normals_B=np.vstack([grad_W[None], n_W[found]]) @ R_WB,
             depths=np.concatenate([[center_distance], distances[found]]))
-        self._contact_memo = contact if deepest <= p.seal_tolerance else None
+        memory.contact = contact if deepest <= p.seal_tolerance else None
         return contact, X_WB
 
     def _lip_gaps(self, distances: np.ndarray, center_distance: float) -> tuple[np.ndarray, float]:
@@ -553,7 +568,8 @@ class SuctionSystem(LeafSystem):
         # target (which a damper of gain m / h on a 1 g film would only resist by drifting at
         # load * h / m) is learned over a few steps, once per plant step
         t = context.get_time()
-        memo = self._grip_memo
+        memory = self.memory(context)
+        memo = memory.grip
         if memo is None or memo[0] != reading.target_body or t < memo[1] or t - memo[1] > 2.5 * self._time_step:
             bias_f, bias_tau = -mass * self._gravity_W, np.zeros(3)
         elif t > memo[1]:
@@ -580,7 +596,7 @@ class SuctionSystem(LeafSystem):
         # the bias keeps what the capacity allows (no wind-up beyond it), expressed at the centre of mass
         tau_cm = tau_out - _cross3(p_Wcm - p_WTo, f_out)
         if memo is None or t != memo[1] or memo[0] != reading.target_body:
-            self._grip_memo = (reading.target_body, t, bias_f, bias_tau, f_out - bias_f, tau_cm - bias_tau)
+            memory.grip = (reading.target_body, t, bias_f, bias_tau, f_out - bias_f, tau_cm - bias_tau)
         return f_out, tau_out, p_WTo
 
     def _draw_limit(self, context, target_body: int, X_WT, p_WN, direction_W, X_WB, X_WC) -> float:

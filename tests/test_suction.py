@@ -82,8 +82,10 @@ def test_the_memoized_lip_contact_matches_a_fresh_query():
                                                 keep=True)
     assert lift > 0.10
     reading, terms = suction.evaluate(context, with_force_terms=True)
-    assert suction._contact_memo is not None  # held: the lip touches its target, so the next step may reuse it
-    suction._contact_memo = None
+    memory = suction.memory(context)  # kept in the Context: another Context has its own
+    assert memory.contact is not None  # held: the lip touches its target, so the next step may reuse it
+    assert suction.memory(suction.CreateDefaultContext()).contact is None
+    memory.contact = None
     fresh, fresh_terms = suction.evaluate(context, with_force_terms=True)
     assert reading.target_body == fresh.target_body
     for field in ("seal_quality", "center_gap", "contact_distance", "tilt_deg"):
