@@ -143,3 +143,36 @@ def test_default_preset_is_the_measured_recipe():
     assert (tiny.scale, tiny.crop, tiny.crops_per_frame, tiny.scale_jitter, tiny.focus_prob, tiny.calibrate) == (
         32, 32, 1, None, 0.0, True)
     assert (cfg.lr, cfg.weight_decay) == (2.5e-3, 5e-4)
+
+
+def test_a_cell_another_sweep_job_trains_is_skipped_and_the_rest_go_on(data, tmp_path):
+    """Two sweep jobs into one folder (the study runs two side by side): a cell whose folder another process
+    holds is skipped with a line naming it, never trained twice; the job trains the others."""
+    import subprocess
+    import sys
+
+    from wastegan.seg.sweep import Cell
+
+    real, syn = data
+    out = tmp_path / "sweep"
+
+    def sweep(ratios):
+        return CliRunner().invoke(app, ["seg", "sweep", "--real", str(real), "--synthetic", f"wastegan={syn}",
+                                        "--ratios", ratios, "--out", str(out), "--preset", "tiny", "--epochs", "1"])
+
+    assert sweep("0").exit_code == 0  # the first job has started the sweep
+    busy = Cell("Unet", "tu-mobilenetv3_small_050", "wastegan", 1.0, 0).folder(out)
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom wastegan.locking import folder_lock\n"
+                               "with folder_lock(sys.argv[1]):\n    print('locked', flush=True)\n    time.sleep(120)",
+                               str(busy)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"  # ... and trains the ratio-1 cell now
+        result = sweep("0,1")
+    finally:
+        holder.kill()
+        holder.wait()
+    assert result.exit_code == 0, result.output
+    assert "skipped:" in result.output and str(busy) in result.output and f"pid {holder.pid}" in result.output
+    cells = json.loads((out / "results.json").read_text())["cells"]
+    assert [(c["source"], c["ratio"]) for c in cells] == [("real", 0.0)]
+    assert not (busy / "test.json").exists()

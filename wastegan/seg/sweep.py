@@ -41,6 +41,7 @@ from wastegan.classes import CLASS_NAMES
 from wastegan.config import to_dict
 from wastegan.data.layout import list_frames
 from wastegan.data.stats import class_frequencies, plot_class_frequencies
+from wastegan.locking import FolderInUse, folder_lock
 from wastegan.remote import check_gpus, one_thread, ray_session, wait_all
 from wastegan.seg.data import check_synthetic_compatible
 from wastegan.seg.models import canonical_arch, canonical_encoder, model_slug
@@ -209,10 +210,17 @@ def plot_miou_vs_ratio(rows: list[dict[str, Any]], out: str | os.PathLike, title
 
 def run_cell(cfg: TrainConfig, cell: Cell, out: Path, real: Path, sources: dict[str, Path], tests: dict[str, Path],
              finetune: bool, progress: bool = True, device: str = "cpu") -> dict[str, Any]:
-    """Train and test one cell; writes its run folder and test.json, returns the test.json content."""
+    """Train and test one cell under its folder's lock (``FolderInUse`` while another sweep job trains it);
+    writes its run folder and test.json, returns the test.json content."""
+    folder = cell.folder(out)
+    with folder_lock(folder, option=f"sweep cell {folder}"):
+        return _run_cell_locked(cfg, cell, folder, out, real, sources, tests, finetune, progress, device)
+
+
+def _run_cell_locked(cfg: TrainConfig, cell: Cell, folder: Path, out: Path, real: Path, sources: dict[str, Path],
+                     tests: dict[str, Path], finetune: bool, progress: bool, device: str) -> dict[str, Any]:
     from wastegan.seg.eval import evaluate
 
-    folder = cell.folder(out)
     cell_cfg = dataclasses.replace(cfg.for_model(cell.arch, cell.encoder), seed=cell.seed)
     init = None
     if finetune and cell.ratio > 0:
@@ -281,7 +289,11 @@ def run_sweep(cfg: TrainConfig, real: str | os.PathLike, sources: dict[str, str 
     if executor == "local":
         for index, cell in todo:
             print(f"[{index + 1}/{len(cells)}] {cell.model} source={cell.source} ratio={cell.ratio:g} seed={cell.seed}")
-            finished[index] = run_cell(cfg, cell, out, real, src, tests, finetune, progress, device)
+            try:
+                finished[index] = run_cell(cfg, cell, out, real, src, tests, finetune, progress, device)
+            except FolderInUse as busy:  # another sweep job into the same folder trains this cell now
+                print(f"skipped: {busy}")
+                continue
             _write_results(out, record, done(), tests)
     else:
 
