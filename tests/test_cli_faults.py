@@ -355,6 +355,15 @@ def test_data_check_accepts_a_valid_or_absent_meta_json(files, tmp_path):
     assert run(["data", "check", with_meta]).exit_code == 0
 
 
+def _terminal_sigint() -> None:
+    """The child takes SIGINT as a terminal's Ctrl-C would reach it: a test runner started in the background
+    (``nohup``, ``&`` in a non-interactive shell) passes SIGINT on as ignored, and Python then keeps it
+    ignored."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("command", ["seg_train", "gan_train"])
 def test_ctrl_c_is_one_line_exit_130_and_the_run_resumes(files, tmp_path, command):
     """SIGINT once the first state is on disk: exit 130, one line saying what is kept and how to go on, no
@@ -367,7 +376,7 @@ def test_ctrl_c_is_one_line_exit_130_and_the_run_resumes(files, tmp_path, comman
                           "--out", out]}[command]
     state = out / ("last.pt" if command == "seg_train" else "checkpoint.pt")
     process = subprocess.Popen([sys.executable, "-m", "wastegan_cli", *map(str, args)], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True, preexec_fn=_terminal_sigint)
     deadline = time.monotonic() + 300
     while not state.is_file() and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -395,7 +404,8 @@ def test_ctrl_c_of_a_trial_batch_with_workers_is_one_line_and_no_worker_tracebac
     process = subprocess.Popen([sys.executable, "-m", "wastegan_cli", "sim", "trials", "--segmenter", "oracle",
                                 "--runs", "8", "--paper-only-runs", "0", "--workers", "2", "--cell-config", str(cell),
                                 "--no-thumbnails", "--out", str(out)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                               preexec_fn=_terminal_sigint)
     rows = out / "results.jsonl"
     deadline = time.monotonic() + 300
     while not (rows.is_file() and rows.read_text().strip()) and process.poll() is None and time.monotonic() < deadline:
