@@ -22,14 +22,14 @@ from drake_systems.planner import PlannerParams
 from drake_systems.suction import SuctionParams
 from drake_systems.ur5 import Ur5Gains
 from wastegan.classes import CONTAMINANTS
-from wastegan.config import from_dict, load_yaml, read_yaml, save_yaml, to_dict
+from wastegan.config import from_dict, load_yaml, read_yaml, save_yaml, to_dict, with_moved_keys
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 # keys of former cell configs whose number now has one owner elsewhere
 MOVED_KEYS = {
-    ("planner", "approach_offset"): "GraspParams.approach_offset_m (the grasp YAML)",
-    ("planner", "descend_offset"): "GraspParams.descend_offset_m (the grasp YAML)",
-    ("planner", "seal_threshold"): "suction.seal_threshold",
+    "planner.approach_offset": "GraspParams.approach_offset_m (the grasp YAML)",
+    "planner.descend_offset": "GraspParams.descend_offset_m (the grasp YAML)",
+    "planner.seal_threshold": "suction.seal_threshold",
 }
 
 
@@ -137,11 +137,7 @@ class SortingCellConfig:
         try:
             return load_yaml(cls, path, overrides)
         except ValueError as err:
-            moved = [f"{section}.{key} is now {where}" for (section, key), where in MOVED_KEYS.items()
-                     if f": {section}.{key}: unknown key" in str(err)]
-            if moved:
-                raise ValueError(f"{err} ({'; '.join(moved)})") from None
-            raise
+            raise with_moved_keys(err, MOVED_KEYS) from None
 
     @classmethod
     def preset(cls, name: str = "lab") -> SortingCellConfig:

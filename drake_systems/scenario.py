@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -47,7 +48,7 @@ from typing import Any
 from pydrake.systems.framework import System
 
 from drake_systems.cell_config import PRESET_DIR, SortingCellConfig
-from wastegan.config import ConfigError, from_dict, named_in, read_yaml, save_yaml, to_dict
+from wastegan.config import ConfigError, from_dict, named_in, read_yaml, save_yaml, to_dict, with_moved_keys
 from wastegan.grasp.params import GraspParams
 
 # keys of former configs whose number now has one owner elsewhere in the Scenario
@@ -130,7 +131,8 @@ def register_segmenter(name: str, make: Callable[..., System], *, scores: bool =
         raise ValueError(f"segmenter kind {name!r}: make must be callable as make(station, **options)")
     if name in SEGMENTERS and not replace:
         raise ValueError(f"segmenter kind {name!r} is registered already (pass replace=True to replace it)")
-    kind = SegmenterKind(make, bool(scores), files or (lambda **options: []), check or (lambda **options: None), label)
+    given = {"files": files, "check": check, "label": label}
+    kind = SegmenterKind(make, bool(scores), **{k: v for k, v in given.items() if v is not None})
     SEGMENTERS[name] = kind
     return kind
 
@@ -181,19 +183,22 @@ class SegmenterChoice:
     def files(self) -> list[str]:
         return list(self.entry.files(**self.options))
 
-    def check(self) -> None:
-        """Raise what building it would (a missing or corrupt checkpoint, options the kind does not take)."""
+    def _fitted(self, function: Callable[..., Any], *args: Any) -> Callable[[], Any]:
+        """``function`` called with ``args`` and the options, once they are known to fit its signature (an
+        error raised inside it stays that error)."""
         try:
-            self.entry.check(**self.options)
+            inspect.signature(function).bind(*args, **self.options)
         except TypeError as err:
             raise ValueError(f"segmenter {self.kind!r}: options {self.options!r} do not fit: {err}") from None
+        return lambda: function(*args, **self.options)
+
+    def check(self) -> None:
+        """Raise what building it would (a missing or corrupt checkpoint, options the kind does not take)."""
+        self._fitted(self.entry.check)()
 
     def make(self, station) -> System:
         """The segmenter system for one build of ``station``."""
-        try:
-            return self.entry.make(station, **self.options)
-        except TypeError as err:
-            raise ValueError(f"segmenter {self.kind!r}: options {self.options!r} do not fit: {err}") from None
+        return self._fitted(self.entry.make, station)()
 
 
 # ---------------------------------------------------------------------------------------------- scenario
@@ -210,10 +215,7 @@ class Scenario:
         try:
             return from_dict(cls, dict(data), source)
         except ConfigError as err:
-            moved = [f"{old} is now {new}" for old, new in MOVED_PATHS.items() if f": {old}: unknown key" in str(err)]
-            if moved:
-                raise ConfigError(f"{err} ({'; '.join(moved)})") from None
-            raise
+            raise with_moved_keys(err, MOVED_PATHS) from None
 
     @classmethod
     def load(cls, path: str | os.PathLike, values: Mapping[str, Any] | None = None) -> Scenario:

@@ -123,6 +123,14 @@ def from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
         raise ConfigError(f"{source}: {_problems(err, cls)}") from None
 
 
+def with_moved_keys(err: ValueError, moved: typing.Mapping[str, str]) -> ValueError:
+    """``err`` with "KEY is now WHERE" added for each dotted key of ``moved`` it reports as unknown: a key
+    whose number has moved to its one owner elsewhere says where that is; other errors come back as they
+    are."""
+    hints = [f"{key} is now {where}" for key, where in moved.items() if f": {key}: unknown key" in str(err)]
+    return ConfigError(f"{err} ({'; '.join(hints)})") if hints else err
+
+
 def named_in(source: str | os.PathLike, check: typing.Callable[[], T]) -> T:
     """Run ``check`` (a config's range checks); a ValueError it raises becomes one ConfigError line that names
     ``source`` (the file the values came from)."""

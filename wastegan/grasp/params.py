@@ -13,7 +13,7 @@ from numbers import Integral, Real
 from typing import Any
 
 from wastegan.classes import CONTAMINANTS, NUM_CLASSES
-from wastegan.config import ConfigError, load_yaml, save_yaml, to_dict
+from wastegan.config import ConfigError, load_yaml, save_yaml, to_dict, with_moved_keys
 from wastegan.grasp.choosers import GRASP_CHOOSERS
 
 # keys of former grasp configs whose number now has one owner elsewhere
@@ -157,10 +157,7 @@ class GraspParams:
         try:
             return load_yaml(cls, path, overrides)
         except ConfigError as err:
-            moved = [f"{key} is now {where}" for key, where in MOVED_KEYS.items() if f"{key}: unknown key" in str(err)]
-            if moved:
-                raise ConfigError(f"{err} ({'; '.join(moved)})") from None
-            raise
+            raise with_moved_keys(err, MOVED_KEYS) from None
 
     def to_yaml(self, path: str | os.PathLike) -> None:
         save_yaml(self, path)
